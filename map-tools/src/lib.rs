@@ -1,0 +1,21 @@
+//! map-tools: the offline side of semloc.
+//!
+//! - [`import`]: one reader per input format (COLMAP models and databases, hloc and
+//!   kapture features, label PNGs, global descriptors, hloc text files) into the
+//!   format-neutral [`model`].
+//! - [`export`]: writers for the same formats (used by [`synth`] to produce datasets
+//!   exactly as real tools write them).
+//! - [`pack`]: the semantic map compiler (label voting, dynamic-class removal,
+//!   visibility statistics, PCA, spatial index) onto `semloc::map`'s writer.
+//! - [`synth`]: the generated RobotCar-Seasons-like world.
+//! - [`eval`]: the benchmark's pose errors and tables.
+//! - [`cmd`]: one file per subcommand.
+
+pub mod cmd;
+pub mod dataset;
+pub mod eval;
+pub mod export;
+pub mod import;
+pub mod model;
+pub mod pack;
+pub mod synth;

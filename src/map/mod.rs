@@ -1,0 +1,1 @@
+//! The packed map format (filled in by the map format work).

@@ -1,0 +1,1 @@
+//! Local descriptor matching (filled in by the matching work).

@@ -1,0 +1,1 @@
+//! The localizer pipeline (filled in later).

@@ -1,0 +1,1 @@
+//! Weighted LO-RANSAC for absolute pose (filled in by the geometry core).

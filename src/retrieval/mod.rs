@@ -1,0 +1,1 @@
+//! Global descriptor retrieval (filled in by the matching work).

@@ -1,0 +1,1 @@
+//! Memory mapping of map files.
