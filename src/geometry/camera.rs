@@ -138,3 +138,96 @@ pub struct Camera {
     /// Parameters in COLMAP order; entries past `model.num_params()` are zero.
     pub params: [f64; MAX_CAMERA_PARAMS],
 }
+
+impl Camera {
+    /// Builds a camera, checking the parameter count, finiteness, a positive focal length
+    /// and a non-zero image size. Models semloc cannot use are refused with
+    /// [`CameraError::UnsupportedModel`].
+    pub fn new(model: CameraModelId, width: u32, height: u32, params: &[f64]) -> Result<Self, CameraError> {
+        if !model.is_supported() {
+            return Err(CameraError::UnsupportedModel(model.name()));
+        }
+        if params.len() != model.num_params() {
+            return Err(CameraError::ParamCount { model: model.name(), expected: model.num_params(), got: params.len() });
+        }
+        if width == 0 || height == 0 {
+            return Err(CameraError::Invalid("zero image size"));
+        }
+        if !params.iter().all(|p| p.is_finite()) {
+            return Err(CameraError::Invalid("non-finite parameter"));
+        }
+        let mut stored = [0.0; MAX_CAMERA_PARAMS];
+        stored[..params.len()].copy_from_slice(params);
+        let camera = Camera { model, width, height, params: stored };
+        if camera.focal_xy().iter().any(|f| *f <= 0.0) {
+            return Err(CameraError::Invalid("non-positive focal length"));
+        }
+        Ok(camera)
+    }
+
+    /// The model's parameters (COLMAP order).
+    pub fn params(&self) -> &[f64] {
+        &self.params[..self.model.num_params()]
+    }
+
+    /// Focal lengths `(fx, fy)` in pixels.
+    pub fn focal_xy(&self) -> [f64; 2] {
+        let p = &self.params;
+        match self.model {
+            CameraModelId::SimplePinhole
+            | CameraModelId::SimpleRadial
+            | CameraModelId::Radial
+            | CameraModelId::SimpleRadialFisheye
+            | CameraModelId::RadialFisheye => [p[0], p[0]],
+            _ => [p[0], p[1]],
+        }
+    }
+
+    /// Mean focal length in pixels (converts pixel thresholds to normalized ones).
+    pub fn mean_focal(&self) -> f64 {
+        let [fx, fy] = self.focal_xy();
+        0.5 * (fx + fy)
+    }
+
+    /// Principal point `(cx, cy)` in pixels.
+    pub fn principal_point(&self) -> [f64; 2] {
+        let p = &self.params;
+        match self.model {
+            CameraModelId::SimplePinhole
+            | CameraModelId::SimpleRadial
+            | CameraModelId::Radial
+            | CameraModelId::SimpleRadialFisheye
+            | CameraModelId::RadialFisheye => [p[1], p[2]],
+            _ => [p[2], p[3]],
+        }
+    }
+
+    /// Projects a point in the camera frame to pixel coordinates. `None` when the point is
+    /// not in front of the camera or the result is not finite.
+    ///
+    /// NOTE: distortion is applied by the geometry core; this skeleton handles the
+    /// pinhole part only.
+    pub fn project(&self, p_cam: glam::DVec3) -> Option<glam::DVec2> {
+        if !(p_cam.z > 0.0) {
+            return None;
+        }
+        let [fx, fy] = self.focal_xy();
+        let [cx, cy] = self.principal_point();
+        let px = glam::DVec2::new(fx * p_cam.x / p_cam.z + cx, fy * p_cam.y / p_cam.z + cy);
+        px.is_finite().then_some(px)
+    }
+
+    /// Unprojects a pixel to a unit bearing vector in the camera frame. `None` when the
+    /// pixel is not finite or undistortion does not converge.
+    ///
+    /// NOTE: undistortion is added by the geometry core; this skeleton handles the
+    /// pinhole part only.
+    pub fn unproject(&self, pixel: glam::DVec2) -> Option<glam::DVec3> {
+        if !pixel.is_finite() {
+            return None;
+        }
+        let [fx, fy] = self.focal_xy();
+        let [cx, cy] = self.principal_point();
+        Some(glam::DVec3::new((pixel.x - cx) / fx, (pixel.y - cy) / fy, 1.0).normalize())
+    }
+}

@@ -1,1 +1,8 @@
-//! import (in progress).
+//! Importers: one reader per input format, into the format-neutral [`crate::model`].
+
+pub mod colmap_db;
+pub mod colmap_model;
+pub mod global;
+pub mod hloc_features;
+pub mod labels;
+pub mod text;
