@@ -2,3 +2,6 @@
 //! consistency score of a pose against a query label image.
 
 pub mod classes;
+pub mod visibility;
+
+pub use visibility::{VisibilityStats, passes_eq1};

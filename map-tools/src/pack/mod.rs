@@ -1,1 +1,4 @@
-//! pack (in progress).
+//! The semantic map compiler.
+
+pub mod grid;
+pub mod pca;
