@@ -120,7 +120,14 @@ pub enum CameraError {
     UnknownModelId(i64),
     /// The parameter count does not match the model.
     #[error("camera model {model} takes {expected} parameters, got {got}")]
-    ParamCount { model: &'static str, expected: usize, got: usize },
+    ParamCount {
+        /// The model's name.
+        model: &'static str,
+        /// Parameters the model takes.
+        expected: usize,
+        /// Parameters given.
+        got: usize,
+    },
     /// A parameter or the image size is not usable (non-finite, non-positive focal, zero size).
     #[error("invalid camera: {0}")]
     Invalid(&'static str),

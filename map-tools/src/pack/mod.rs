@@ -1,4 +1,517 @@
-//! The semantic map compiler.
+//! The semantic map compiler: from an SfM model, local features, label images and global
+//! descriptors to the contents of one map file.
+//!
+//! 1. Cameras are checked usable; images are taken in id order.
+//! 2. Every 3D point gets a label by maximum voting over its reprojections into its
+//!    observing images ([`labels`]); points voted into a dynamic class are removed with
+//!    their observations.
+//! 3. The paper's Eq. (1) statistics are computed per point
+//!    ([`semloc::semantics::VisibilityStats`]).
+//! 4. Positions move to a local frame around a float64 origin (float32 offsets keep
+//!    millimetres at city scale) and are sorted into a ground-plane grid ([`grid`]).
+//! 5. Each image keeps only the keypoints that observe a kept point, with their
+//!    descriptors stored contiguously per image.
+//! 6. Global descriptors are matched to images by name, optionally reduced by PCA
+//!    ([`pca`]), and L2-normalised.
 
 pub mod grid;
+pub mod labels;
 pub mod pca;
+
+use std::collections::{BTreeMap, HashMap};
+
+use anyhow::{Context, Result, bail};
+use glam::DVec3;
+use semloc::geometry::{Camera, Pose};
+use semloc::semantics::VisibilityStats;
+use semloc::semantics::classes::{IGNORE_LABEL, NUM_CLASSES, is_dynamic};
+
+use crate::model::{DescriptorData, GlobalDescriptors, ImageDef, ImageFeatures, Reconstruction};
+use grid::GroundGrid;
+use pca::Pca;
+
+/// How float descriptors are stored (uint8 descriptors are always stored as they are).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum FloatEncoding {
+    /// IEEE half precision (default).
+    #[default]
+    F16,
+    /// Symmetric int8 quantisation with one scale per map.
+    Int8,
+}
+
+/// Options of the compiler.
+#[derive(Clone, Debug)]
+pub struct PackOptions {
+    /// Reduce global descriptors to this many dimensions by PCA.
+    pub global_dims: Option<usize>,
+    /// Storage of float local descriptors.
+    pub float_encoding: FloatEncoding,
+    /// Floor of the Eq. (1) angle, in degrees, for points seen from (almost) one direction.
+    pub theta_floor_deg: f64,
+    /// Mean points per grid cell the cell size aims at.
+    pub points_per_cell: f64,
+}
+
+impl Default for PackOptions {
+    fn default() -> Self {
+        Self { global_dims: None, float_encoding: FloatEncoding::F16, theta_floor_deg: 10.0, points_per_cell: 256.0 }
+    }
+}
+
+/// Descriptor storage codes, as the map's `descriptor_kind` stores them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StoredDescriptors {
+    /// uint8, as the source had them.
+    U8,
+    /// float16 bits, little-endian.
+    F16,
+    /// int8 with a dequantisation scale.
+    I8 {
+        /// Value = stored * scale.
+        scale: f32,
+    },
+}
+
+/// One database image of the packed map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PackedImage {
+    /// Image name.
+    pub name: String,
+    /// Index into [`PackedMap::cameras`].
+    pub camera: u32,
+    /// World-to-camera pose in the LOCAL frame (`x_cam = R * (X - origin) + t`).
+    pub pose_local: Pose,
+    /// First observation.
+    pub obs_start: u64,
+    /// Number of observations.
+    pub obs_count: u32,
+}
+
+/// One map point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PackedPoint {
+    /// Position relative to the origin.
+    pub position: [f32; 3],
+    /// Eq. (1) statistics.
+    pub view_dir: [f32; 3],
+    /// Eq. (1): smallest observing distance.
+    pub d_min: f32,
+    /// Eq. (1): largest observing distance.
+    pub d_max: f32,
+    /// Eq. (1): angle between the extreme viewing directions (radians, floored).
+    pub theta: f32,
+    /// Cityscapes trainId, 255 when unlabelled.
+    pub label: u8,
+}
+
+/// One observation: a database keypoint of a kept point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PackedObservation {
+    /// Keypoint in pixels (COLMAP convention).
+    pub xy: [f32; 2],
+    /// Index into [`PackedMap::points`].
+    pub point: u32,
+}
+
+/// Global descriptors of the packed map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PackedGlobal {
+    /// Dimension stored (after PCA).
+    pub dim: usize,
+    /// One unit-length row per image, in image order.
+    pub data: Vec<f32>,
+    /// The projection, when reduced.
+    pub pca: Option<Pca>,
+}
+
+/// What pack removed and kept, for the summary.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PackStats {
+    /// 3D points in the model.
+    pub points_in: usize,
+    /// Removed as dynamic (person, rider, car, truck, bus, train, motorcycle, bicycle).
+    pub points_dynamic: usize,
+    /// Removed for having no usable observation.
+    pub points_degenerate: usize,
+    /// Observations in the model.
+    pub observations_in: usize,
+    /// Kept points per trainId (index 19 = unlabelled).
+    pub label_histogram: [usize; NUM_CLASSES + 1],
+}
+
+/// The compiled contents of one map, ready for the writer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PackedMap {
+    /// World = origin + local.
+    pub origin: DVec3,
+    /// Cameras in camera-id order.
+    pub cameras: Vec<Camera>,
+    /// Images in image-id order.
+    pub images: Vec<PackedImage>,
+    /// Points, sorted by grid cell.
+    pub points: Vec<PackedPoint>,
+    /// Observations grouped by image.
+    pub observations: Vec<PackedObservation>,
+    /// Descriptor storage.
+    pub descriptor_kind: StoredDescriptors,
+    /// Descriptor dimension.
+    pub descriptor_dim: usize,
+    /// `observations * dim * element size` bytes, same order as observations.
+    pub descriptors: Vec<u8>,
+    /// Global descriptors, if given.
+    pub global: Option<PackedGlobal>,
+    /// The ground grid, in the local frame.
+    pub grid: GroundGrid,
+    /// Prefix offsets of points per cell (`num_cells + 1`).
+    pub grid_cells: Vec<u32>,
+    /// Whether points carry labels.
+    pub has_labels: bool,
+    /// Eq. (1) angle floor in radians.
+    pub theta_floor: f32,
+    /// Largest `d_max` of any point.
+    pub max_d_max: f32,
+    /// Summary counts.
+    pub stats: PackStats,
+}
+
+/// Sources of per-image data for [`compile`].
+pub struct PackSources<'a> {
+    /// Local features of a database image (keypoint index = COLMAP point2D index).
+    pub features: &'a mut dyn FnMut(&ImageDef) -> Result<ImageFeatures>,
+    /// The label lookup of a database image: returns a function from pixel to trainId.
+    /// `None` builds a geometric-only map.
+    #[allow(clippy::type_complexity)]
+    pub labels: Option<&'a (dyn Fn(&ImageDef) -> Result<Box<dyn Fn([f64; 2]) -> u8>> + Sync)>,
+    /// Global descriptors by image name.
+    pub global: Option<&'a GlobalDescriptors>,
+}
+
+/// Compiles a reconstruction into map contents.
+pub fn compile(recon: &Reconstruction, sources: PackSources<'_>, opts: &PackOptions) -> Result<PackedMap> {
+    // Cameras: only those used by registered images, each checked usable.
+    let mut camera_index = BTreeMap::new();
+    let mut cameras = Vec::new();
+    for img in recon.images.values() {
+        if camera_index.contains_key(&img.camera_id) {
+            continue;
+        }
+        let def = recon
+            .cameras
+            .get(&img.camera_id)
+            .with_context(|| format!("image {} ({}) uses camera {} which does not exist", img.id, img.name, img.camera_id))?;
+        let (w, h) = (u32::try_from(def.width).ok(), u32::try_from(def.height).ok());
+        let camera = Camera::new(def.model, w.unwrap_or(0), h.unwrap_or(0), &def.params)
+            .with_context(|| format!("camera {}", def.id))?;
+        camera_index.insert(img.camera_id, 0u32);
+        cameras.push((def.id, camera));
+    }
+    cameras.sort_by_key(|(id, _)| *id);
+    for (i, (id, _)) in cameras.iter().enumerate() {
+        camera_index.insert(*id, i as u32);
+    }
+    let cameras: Vec<Camera> = cameras.into_iter().map(|(_, c)| c).collect();
+
+    let images: Vec<&ImageDef> = recon.images.values().collect();
+    if images.is_empty() {
+        bail!("the model has no registered images");
+    }
+    let point_ids: Vec<u64> = recon.points.keys().copied().collect();
+    let dense: HashMap<u64, u32> = point_ids.iter().enumerate().map(|(i, id)| (*id, i as u32)).collect();
+    let positions: Vec<DVec3> = recon.points.values().map(|p| DVec3::from_array(p.xyz)).collect();
+    let centres: Vec<DVec3> = images.iter().map(|i| i.pose.center()).collect();
+    let image_row: HashMap<u32, usize> = images.iter().enumerate().map(|(r, i)| (i.id, r)).collect();
+
+    // Observing images of each point, checked against the images' points2D.
+    let mut observers: Vec<Vec<u32>> = vec![Vec::new(); positions.len()];
+    let mut observations_in = 0usize;
+    for (pi, p) in recon.points.values().enumerate() {
+        for t in &p.track {
+            let row = *image_row
+                .get(&t.image_id)
+                .with_context(|| format!("point3D {} is observed by image {} which is not in the model", p.id, t.image_id))?;
+            let p2d = images[row].points2d.get(t.point2d_idx as usize).with_context(|| {
+                format!("point3D {} references point2D {} of image {} which has only {}", p.id, t.point2d_idx, t.image_id, images[row].points2d.len())
+            })?;
+            if p2d.point3d_id != Some(p.id) {
+                bail!("point3D {}: track says image {} point2D {} observes it, but that point2D references {:?}", p.id, t.image_id, t.point2d_idx, p2d.point3d_id);
+            }
+            observers[pi].push(row as u32);
+            observations_in += 1;
+        }
+    }
+
+    // 1. Labels by voting.
+    let votes = match sources.labels {
+        Some(load) => {
+            let voting: Vec<labels::VotingImage> = images
+                .iter()
+                .map(|img| labels::VotingImage {
+                    camera: &cameras[camera_index[&img.camera_id] as usize],
+                    pose: img.pose,
+                    points: img.points2d.iter().filter_map(|p| p.point3d_id.and_then(|id| dense.get(&id).copied())).collect(),
+                })
+                .collect();
+            Some(labels::vote_labels(&positions, &voting, |i| load(images[i]))?)
+        }
+        None => None,
+    };
+
+    // 2-3. Keep static points with usable statistics.
+    let theta_floor = opts.theta_floor_deg.to_radians();
+    let mut stats = PackStats { points_in: positions.len(), observations_in, ..Default::default() };
+    let mut kept: Vec<(usize, VisibilityStats, u8)> = Vec::with_capacity(positions.len());
+    let mut view_centres = Vec::new();
+    for (pi, x) in positions.iter().enumerate() {
+        let label = votes.as_ref().map_or(IGNORE_LABEL, |v| v.winner(pi));
+        if is_dynamic(label) {
+            stats.points_dynamic += 1;
+            continue;
+        }
+        view_centres.clear();
+        view_centres.extend(observers[pi].iter().map(|&r| centres[r as usize]));
+        match VisibilityStats::from_viewpoints(*x, &view_centres, theta_floor) {
+            Some(vis) => kept.push((pi, vis, label)),
+            None => stats.points_degenerate += 1,
+        }
+    }
+
+    // 4. Local frame and grid order.
+    let origin = if kept.is_empty() {
+        DVec3::ZERO
+    } else {
+        kept.iter().map(|(pi, _, _)| positions[*pi]).sum::<DVec3>() / kept.len() as f64
+    };
+    let local: Vec<DVec3> = kept.iter().map(|(pi, _, _)| positions[*pi] - origin).collect();
+    let poses: Vec<Pose> = images.iter().map(|i| i.pose).collect();
+    let grid = GroundGrid::fit(grid::estimate_up(&poses), &local, opts.points_per_cell, 1.0, 1000.0);
+    let (order, grid_cells) = grid.sort_points(&local);
+    let mut new_index = vec![u32::MAX; positions.len()];
+    let mut points = Vec::with_capacity(order.len());
+    let mut max_d_max = 0f32;
+    for (new, &k) in order.iter().enumerate() {
+        let (pi, vis, label) = kept[k as usize];
+        new_index[pi] = new as u32;
+        let p = local[k as usize];
+        max_d_max = max_d_max.max(vis.d_max as f32);
+        stats.label_histogram[if (label as usize) < NUM_CLASSES { label as usize } else { NUM_CLASSES }] += 1;
+        points.push(PackedPoint {
+            position: [p.x as f32, p.y as f32, p.z as f32],
+            view_dir: [vis.view_dir.x as f32, vis.view_dir.y as f32, vis.view_dir.z as f32],
+            d_min: vis.d_min as f32,
+            d_max: vis.d_max as f32,
+            theta: vis.theta as f32,
+            label,
+        });
+    }
+
+    // 5. Observations and descriptors, image by image.
+    let mut packed_images = Vec::with_capacity(images.len());
+    let mut observations = Vec::new();
+    let mut descriptors = Vec::new();
+    let mut float_rows: Vec<f32> = Vec::new();
+    let mut descriptor_dim: Option<usize> = None;
+    let mut is_float: Option<bool> = None;
+    for img in &images {
+        let obs_start = observations.len() as u64;
+        let feats = (sources.features)(img).with_context(|| format!("features of image {} ({})", img.id, img.name))?;
+        if feats.keypoints.len() != feats.descriptors.count() {
+            bail!("features of image {}: {} keypoints but {} descriptors", img.name, feats.keypoints.len(), feats.descriptors.count());
+        }
+        let dim = feats.descriptors.dim();
+        if *descriptor_dim.get_or_insert(dim) != dim {
+            bail!("features of image {}: descriptor dimension {dim} differs from the other images' {}", img.name, descriptor_dim.unwrap_or(0));
+        }
+        let float = matches!(feats.descriptors, DescriptorData::F32 { .. });
+        if *is_float.get_or_insert(float) != float {
+            bail!("features of image {}: mixes uint8 and float descriptors with other images", img.name);
+        }
+        for (k, p2d) in img.points2d.iter().enumerate() {
+            let Some(id) = p2d.point3d_id else { continue };
+            let Some(&dense_id) = dense.get(&id) else {
+                bail!("image {} point2D {k} references point3D {id} which does not exist", img.name);
+            };
+            let new = new_index[dense_id as usize];
+            if new == u32::MAX {
+                continue; // removed (dynamic or degenerate)
+            }
+            let Some(kp) = feats.keypoints.get(k) else {
+                bail!("image {}: the model has point2D {k} but the features have only {} keypoints", img.name, feats.keypoints.len());
+            };
+            let (dx, dy) = (kp[0] as f64 - p2d.xy[0], kp[1] as f64 - p2d.xy[1]);
+            if dx * dx + dy * dy > 4.0 {
+                bail!(
+                    "image {}: keypoint {k} is at ({:.2}, {:.2}) in the features but at ({:.2}, {:.2}) in the model: the features do not belong to this model (or use another pixel convention)",
+                    img.name, kp[0], kp[1], p2d.xy[0], p2d.xy[1]
+                );
+            }
+            observations.push(PackedObservation { xy: [p2d.xy[0] as f32, p2d.xy[1] as f32], point: new });
+            match &feats.descriptors {
+                DescriptorData::U8 { data, .. } => descriptors.extend_from_slice(&data[k * dim..(k + 1) * dim]),
+                DescriptorData::F32 { data, .. } => float_rows.extend_from_slice(&data[k * dim..(k + 1) * dim]),
+            }
+        }
+        packed_images.push(PackedImage {
+            name: img.name.clone(),
+            camera: camera_index[&img.camera_id],
+            // x_cam = R X + t = R (X - o) + (t + R o)
+            pose_local: Pose::new(img.pose.rotation, img.pose.translation + img.pose.rotation * origin),
+            obs_start,
+            obs_count: (observations.len() as u64 - obs_start) as u32,
+        });
+    }
+    let descriptor_dim = descriptor_dim.unwrap_or(0);
+    let descriptor_kind = if is_float == Some(true) {
+        match opts.float_encoding {
+            FloatEncoding::F16 => {
+                descriptors = float_rows.iter().flat_map(|v| half::f16::from_f32(*v).to_bits().to_le_bytes()).collect();
+                StoredDescriptors::F16
+            }
+            FloatEncoding::Int8 => {
+                let max = float_rows.iter().fold(0f32, |m, v| m.max(v.abs()));
+                let scale = if max > 0.0 { max / 127.0 } else { 1.0 };
+                descriptors = float_rows.iter().map(|v| (v / scale).round().clamp(-127.0, 127.0) as i8 as u8).collect();
+                StoredDescriptors::I8 { scale }
+            }
+        }
+    } else {
+        StoredDescriptors::U8
+    };
+
+    // 6. Global descriptors.
+    let global = match sources.global {
+        None => None,
+        Some(g) => Some(pack_global(g, &images, opts.global_dims)?),
+    };
+
+    Ok(PackedMap {
+        origin,
+        cameras,
+        images: packed_images,
+        points,
+        observations,
+        descriptor_kind,
+        descriptor_dim,
+        descriptors,
+        global,
+        grid,
+        grid_cells,
+        has_labels: votes.is_some(),
+        theta_floor: theta_floor as f32,
+        max_d_max,
+        stats,
+    })
+}
+
+fn pack_global(g: &GlobalDescriptors, images: &[&ImageDef], dims: Option<usize>) -> Result<PackedGlobal> {
+    if g.dim == 0 || g.data.len() != g.names.len() * g.dim {
+        bail!("global descriptors: {} values for {} names of dimension {}", g.data.len(), g.names.len(), g.dim);
+    }
+    let rows: HashMap<&str, usize> = g.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
+    let mut db = Vec::with_capacity(images.len() * g.dim);
+    for img in images {
+        let r = *rows.get(img.name.as_str()).with_context(|| format!("global descriptors: no descriptor for database image {}", img.name))?;
+        let row = &g.data[r * g.dim..(r + 1) * g.dim];
+        if !row.iter().all(|v| v.is_finite()) {
+            bail!("global descriptors: the descriptor of {} is not finite", img.name);
+        }
+        db.extend_from_slice(row);
+    }
+    match dims {
+        Some(k) if k != g.dim => {
+            let pca = Pca::fit(&db, g.dim, k)?;
+            let mut data = vec![0f32; images.len() * k];
+            for (i, out) in data.chunks_exact_mut(k).enumerate() {
+                pca.project(&db[i * g.dim..(i + 1) * g.dim], out);
+            }
+            Ok(PackedGlobal { dim: k, data, pca: Some(pca) })
+        }
+        _ => {
+            for row in db.chunks_exact_mut(g.dim) {
+                pca::l2_normalize(row);
+            }
+            Ok(PackedGlobal { dim: g.dim, data: db, pca: None })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{CameraDef, Point2DDef, Point3DDef, TrackElement};
+    use glam::DQuat;
+    use semloc::geometry::CameraModelId;
+
+    /// Three cameras on a line looking down +Z at four points; point 3 sits on a "car".
+    fn scene() -> Reconstruction {
+        let mut r = Reconstruction::default();
+        r.cameras.insert(1, CameraDef { id: 1, model: CameraModelId::SimplePinhole, width: 640, height: 480, params: vec![500.0, 320.0, 240.0] });
+        let xyz = [[0.0, 0.0, 10.0], [1.0, 0.5, 12.0], [-1.0, -0.5, 9.0], [0.5, 1.0, 11.0]];
+        for (i, x) in xyz.iter().enumerate() {
+            r.points.insert(100 + i as u64, Point3DDef { id: 100 + i as u64, xyz: *x, rgb: [0; 3], error: 0.5, track: vec![] });
+        }
+        for im in 0..3u32 {
+            let pose = Pose::from_center(DQuat::IDENTITY, DVec3::new(im as f64 - 1.0, 0.0, 0.0));
+            let cam = Camera::new(CameraModelId::SimplePinhole, 640, 480, &[500.0, 320.0, 240.0]).unwrap();
+            let mut points2d = vec![Point2DDef { xy: [5.5, 5.5], point3d_id: None }];
+            for (i, x) in xyz.iter().enumerate() {
+                let px = cam.project(pose.transform(DVec3::from_array(*x))).unwrap();
+                let id = 100 + i as u64;
+                r.points.get_mut(&id).unwrap().track.push(TrackElement { image_id: im + 1, point2d_idx: points2d.len() as u32 });
+                points2d.push(Point2DDef { xy: [px.x, px.y], point3d_id: Some(id) });
+            }
+            r.images.insert(im + 1, ImageDef { id: im + 1, name: format!("db/{im}.jpg"), camera_id: 1, pose, points2d });
+        }
+        r
+    }
+
+    fn features(img: &ImageDef) -> Result<ImageFeatures> {
+        let keypoints = img.points2d.iter().map(|p| [p.xy[0] as f32, p.xy[1] as f32]).collect();
+        let data = (0..img.points2d.len()).flat_map(|k| std::iter::repeat_n((k * 10 + img.id as usize) as u8, 4)).collect();
+        Ok(ImageFeatures { keypoints, descriptors: DescriptorData::U8 { dim: 4, data } })
+    }
+
+    #[test]
+    fn compiles_labels_visibility_and_observations() {
+        let recon = scene();
+        let mut feats = features;
+        // Everything is building (2) except the pixel region around point 103 ("car").
+        let labels = |img: &ImageDef| -> Result<Box<dyn Fn([f64; 2]) -> u8>> {
+            let cam = Camera::new(CameraModelId::SimplePinhole, 640, 480, &[500.0, 320.0, 240.0]).unwrap();
+            let car = cam.project(img.pose.transform(DVec3::new(0.5, 1.0, 11.0))).unwrap();
+            Ok(Box::new(move |px: [f64; 2]| if (px[0] - car.x).abs() < 2.0 && (px[1] - car.y).abs() < 2.0 { 13 } else { 2 }))
+        };
+        let map = compile(&recon, PackSources { features: &mut feats, labels: Some(&labels), global: None }, &PackOptions::default()).unwrap();
+        assert_eq!(map.stats.points_in, 4);
+        assert_eq!(map.stats.points_dynamic, 1);
+        assert_eq!(map.points.len(), 3);
+        assert!(map.points.iter().all(|p| p.label == 2));
+        assert_eq!(map.observations.len(), 9, "3 kept points x 3 images");
+        assert_eq!(map.descriptors.len(), 9 * 4);
+        // Observations keep their descriptors: image 1's keypoint k has value k*10+1.
+        let img0 = &map.images[0];
+        assert_eq!((img0.obs_start, img0.obs_count), (0, 3));
+        assert_eq!(map.descriptors[0], 11);
+        // Local frame: the pose maps local points like the original maps world points.
+        let world = DVec3::new(0.0, 0.0, 10.0);
+        let orig = recon.images[&1].pose.transform(world);
+        let local = img0.pose_local.transform(world - map.origin);
+        assert!((orig - local).length() < 1e-9);
+        // Eq. 1 statistics: point at (0,0,10) seen from x = -1, 0, 1.
+        let p = map.points.iter().find(|p| (p.position[2] as f64 + map.origin.z - 10.0).abs() < 1e-4).unwrap();
+        assert!((p.d_min - 10.0).abs() < 1e-4 && (p.d_max - 101f32.sqrt()).abs() < 1e-4);
+        assert!(*map.grid_cells.last().unwrap() as usize == map.points.len());
+    }
+
+    #[test]
+    fn mismatched_features_are_refused() {
+        let recon = scene();
+        let mut shifted = |img: &ImageDef| {
+            let mut f = features(img)?;
+            f.keypoints.iter_mut().for_each(|k| k[0] += 10.0);
+            Ok(f)
+        };
+        let err = compile(&recon, PackSources { features: &mut shifted, labels: None, global: None }, &PackOptions::default()).unwrap_err();
+        assert!(format!("{err:#}").contains("do not belong to this model"), "{err:#}");
+    }
+}
