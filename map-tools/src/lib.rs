@@ -9,6 +9,7 @@
 //!   visibility statistics, PCA, spatial index) onto `semloc::map`'s writer.
 //! - [`synth`]: the generated RobotCar-Seasons-like world.
 //! - [`eval`]: the benchmark's pose errors and tables.
+//! - [`plot`]: small PNG plots (cumulative curves, bar charts) with an embedded font.
 //! - [`cmd`]: one file per subcommand.
 
 pub mod cmd;
@@ -18,4 +19,5 @@ pub mod export;
 pub mod import;
 pub mod model;
 pub mod pack;
+pub mod plot;
 pub mod synth;
