@@ -80,15 +80,14 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 args.gt.display()
             );
         }
-        if result.without_condition > 0 {
-            if let Some(file) = &args.conditions {
-                eprintln!(
-                    "warning: {} ground-truth quer(y/ies) not listed in {} (column {:?})",
-                    result.without_condition,
-                    file.display(),
-                    eval::NO_CONDITION
-                );
-            }
+        // The same for every method: say it once.
+        if let (true, true, Some(file)) = (results.is_empty(), result.without_condition > 0, &args.conditions) {
+            eprintln!(
+                "warning: {} ground-truth quer(y/ies) not listed in {} (column {:?})",
+                result.without_condition,
+                file.display(),
+                eval::NO_CONDITION
+            );
         }
         results.push((row, result));
     }
