@@ -23,3 +23,6 @@ colmap feature_extractor --database_path "$work/db.db" --image_path "$work/image
 colmap exhaustive_matcher --database_path "$work/db.db" --SiftMatching.use_gpu 0
 cp "$work/db.db" "$out/colmap38_classic.db"
 rm -r "$work"
+# COLMAP 3.8 leaves the database in WAL mode; switch it to the rollback journal so that
+# opening it read-only does not create -wal/-shm files beside the committed fixture.
+python3 -c "import sqlite3, sys; c = sqlite3.connect(sys.argv[1]); c.execute('PRAGMA journal_mode=DELETE'); c.close()" "$out/colmap38_classic.db"
