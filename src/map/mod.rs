@@ -1,1 +1,31 @@
-//! The packed map format (filled in by the map format work).
+//! The packed map format v1: one little-endian file, read in place (memory-mapped,
+//! zero-copy) at run time and written once by `map-tools pack`.
+//!
+//! - [`layout`]: every struct, constant and section kind of the format (the byte layout
+//!   is documented in `docs/map-format.md`).
+//! - [`Map`]: the reader, generic over its storage (`Map<MappedFile>` from
+//!   [`Map::open`], `Map<Vec<u8>>` or `Map<&[u8]>` from [`Map::from_bytes`]). Opening is
+//!   O(1); [`Map::verify`] checks every byte.
+//! - [`write_map`]: the streaming writer.
+//! - [`ExampleMap`]: a small, deterministic map for tests and examples.
+//!
+//! Frames: positions and poses in the file are in the map's LOCAL frame
+//! (`X_world = meta.origin + X_local`); poses are world-to-camera, `x_cam = R * X + t`.
+
+mod check;
+mod error;
+mod example;
+pub mod layout;
+mod reader;
+mod writer;
+
+pub use crate::sys::mmap::MappedFile;
+pub use error::MapError;
+pub use example::ExampleMap;
+pub use layout::{
+    CameraRecord, DescriptorKind, ImageRecord, MapMeta, ObservationRecord, PointRecord, SectionKind,
+};
+pub use reader::{Map, SectionReport};
+pub use writer::{MapContents, SectionSummary, WriteSummary, write_map};
+/// zerocopy's little-endian scalar types used by every record.
+pub use zerocopy::byteorder::little_endian::{F32, F64, U16, U32, U64};

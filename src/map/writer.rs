@@ -1,0 +1,283 @@
+//! The map writer: [`write_map`] streams [`MapContents`] into any `io::Write`.
+//!
+//! Memory bound: the contents are borrowed slices the caller already holds; the writer
+//! itself keeps only the header and section table (at most a few KiB), and copies no
+//! section. It reads each section twice: once to compute its CRC-32 (so the header,
+//! which covers every CRC, can be written first, and the output needs no `Seek`), once
+//! to write it. Output is a pure function of the contents: writing the same contents
+//! twice gives the same bytes.
+
+use std::io::Write;
+
+use zerocopy::byteorder::little_endian::{F32, U16, U32, U64};
+use zerocopy::{FromZeros, IntoBytes};
+
+use super::check::{self, Counts, Records};
+use super::error::MapError;
+use super::layout::{
+    CameraRecord, HEADER_SIZE, Header, ImageRecord, MAGIC, MAX_SECTIONS, MapMeta, ObservationRecord, PointRecord,
+    SECTION_ENTRY_SIZE, SectionEntry, SectionKind, TABLE_OFFSET, VERSION_MAJOR, VERSION_MINOR, align_up,
+};
+use super::reader::header_crc;
+
+/// Everything a map file holds, borrowed from the caller.
+#[derive(Clone, Copy, Debug)]
+pub struct MapContents<'a> {
+    /// The META record. The writer derives `num_cameras`, `num_images`, `num_points`,
+    /// `num_observations` (from the slice lengths) and `max_d_max` (from the points);
+    /// whatever the caller put in those fields is replaced. Everything else is written
+    /// as given.
+    pub meta: MapMeta,
+    /// CAMERAS.
+    pub cameras: &'a [CameraRecord],
+    /// IMAGES, whose observation ranges tile `observations` in image order.
+    pub images: &'a [ImageRecord],
+    /// NAMES: the UTF-8 bytes the images' name ranges point into.
+    pub names: &'a [u8],
+    /// POINTS, sorted by grid cell.
+    pub points: &'a [PointRecord],
+    /// OBSERVATIONS, grouped by image.
+    pub observations: &'a [ObservationRecord],
+    /// DESCRIPTORS: `observations.len() * descriptor_dim` scalars of `descriptor_kind`.
+    pub descriptors: &'a [u8],
+    /// GLOBAL: `images.len() * global_dim` values; required when `global_dim > 0`.
+    pub global: Option<&'a [F32]>,
+    /// PCA: `(mean, components)`; required when `global_source_dim != global_dim`.
+    pub pca: Option<(&'a [F32], &'a [F32])>,
+    /// GRID: `grid_nu * grid_nv + 1` prefix offsets into `points`.
+    pub grid: &'a [U32],
+    /// PROVENANCE JSON.
+    pub provenance: Option<&'a str>,
+    /// Sections of kinds format v1 does not define, written after the v1 sections with
+    /// element size 1. For experiments and for testing that readers skip what a later
+    /// minor version adds; normally empty.
+    pub extra_sections: &'a [(SectionKind, &'a [u8])],
+}
+
+/// One section as written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SectionSummary {
+    /// Its kind.
+    pub kind: SectionKind,
+    /// Byte offset in the file.
+    pub offset: u64,
+    /// Length in bytes.
+    pub bytes: u64,
+}
+
+/// What [`write_map`] wrote.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct WriteSummary {
+    /// Length of the file in bytes.
+    pub total_bytes: u64,
+    /// Every section, in file order.
+    pub sections: Vec<SectionSummary>,
+}
+
+impl WriteSummary {
+    /// Bytes of a section (0 when absent).
+    pub fn section_bytes(&self, kind: SectionKind) -> u64 {
+        self.sections.iter().find(|s| s.kind == kind).map_or(0, |s| s.bytes)
+    }
+}
+
+struct Planned<'a> {
+    kind: SectionKind,
+    elem_size: u32,
+    bytes: &'a [u8],
+}
+
+impl<'a> Planned<'a> {
+    fn records<T: IntoBytes + zerocopy::Immutable>(kind: SectionKind, records: &'a [T]) -> Self {
+        // Record sizes are small constants (checked at compile time in layout).
+        Planned { kind, elem_size: u32::try_from(size_of::<T>()).unwrap_or(u32::MAX), bytes: records.as_bytes() }
+    }
+}
+
+/// `io::Write` adapter that counts the bytes written.
+struct CountingWriter<W> {
+    inner: W,
+    position: u64,
+}
+
+impl<W: Write> CountingWriter<W> {
+    fn write_all(&mut self, bytes: &[u8]) -> Result<(), MapError> {
+        self.inner.write_all(bytes).map_err(MapError::Write)?;
+        self.position += to_u64(bytes.len());
+        Ok(())
+    }
+
+    fn pad_to(&mut self, offset: u64) -> Result<(), MapError> {
+        const ZEROS: [u8; 64] = [0; 64];
+        while self.position < offset {
+            let n = usize::try_from((offset - self.position).min(64)).unwrap_or(64);
+            self.write_all(&ZEROS[..n])?;
+        }
+        Ok(())
+    }
+}
+
+fn to_u64(v: usize) -> u64 {
+    u64::try_from(v).unwrap_or(u64::MAX)
+}
+
+fn contents_error(err: MapError) -> MapError {
+    MapError::InvalidContents { what: invalid_what(&err) }
+}
+
+fn invalid_what(err: &MapError) -> &'static str {
+    match err {
+        MapError::SectionSize { what, .. } | MapError::BadRecord { what, .. } | MapError::Corrupt { what } => what,
+        MapError::MissingSection { kind } if *kind == SectionKind::GLOBAL => "global_dim > 0 but no global descriptors",
+        MapError::MissingSection { .. } => "global_source_dim != global_dim but no PCA",
+        MapError::DescriptorKind { .. } => "unknown descriptor_kind",
+        _ => "inconsistent contents",
+    }
+}
+
+/// Writes a map file. The contents are checked first by the same rules `Map::verify`
+/// applies, so a file this writes always opens and verifies; inconsistent contents give
+/// [`MapError::InvalidContents`] and nothing is written. Returns the bytes per section.
+pub fn write_map<W: Write>(writer: W, contents: &MapContents<'_>) -> Result<WriteSummary, MapError> {
+    let mut meta = contents.meta;
+    meta.num_cameras = U64::new(to_u64(contents.cameras.len()));
+    meta.num_images = U64::new(to_u64(contents.images.len()));
+    meta.num_points = U64::new(to_u64(contents.points.len()));
+    meta.num_observations = U64::new(to_u64(contents.observations.len()));
+    let max_d_max = contents.points.iter().map(|p| p.d_max.get()).filter(|d| d.is_finite()).fold(0.0f32, f32::max);
+    meta.max_d_max = F32::new(max_d_max);
+
+    if u32::try_from(contents.points.len()).is_err() {
+        return Err(MapError::InvalidContents { what: "more points than a u32 index can address" });
+    }
+    let descriptor_kind = meta.descriptor_kind().ok_or(MapError::InvalidContents { what: "unknown descriptor_kind" })?;
+    let elem = descriptor_kind.elem_size();
+    if contents.descriptors.len() % elem != 0 {
+        return Err(MapError::InvalidContents { what: "descriptor bytes are not a whole number of scalars" });
+    }
+    let pca_joined_len = contents.pca.map(|(mean, components)| to_u64(mean.len()) + to_u64(components.len()));
+    if let Some((mean, _)) = contents.pca {
+        if usize::try_from(meta.global_source_dim.get()).ok() != Some(mean.len()) {
+            return Err(MapError::InvalidContents { what: "PCA mean length is not global_source_dim" });
+        }
+    }
+    let counts = Counts {
+        cameras: to_u64(contents.cameras.len()),
+        images: to_u64(contents.images.len()),
+        points: to_u64(contents.points.len()),
+        observations: to_u64(contents.observations.len()),
+        descriptor_scalars: to_u64(contents.descriptors.len() / elem),
+        global: contents.global.map(|g| to_u64(g.len())),
+        pca: pca_joined_len,
+        grid: to_u64(contents.grid.len()),
+    };
+    check::check_counts(&meta, &counts).map_err(contents_error)?;
+    check::check_records(&Records {
+        meta: &meta,
+        cameras: contents.cameras,
+        images: contents.images,
+        names: contents.names,
+        points: contents.points,
+        observations: contents.observations,
+        grid: contents.grid,
+        provenance: contents.provenance.map(str::as_bytes),
+    })
+    .map_err(contents_error)?;
+    for (kind, _) in contents.extra_sections {
+        if kind.is_known() {
+            return Err(MapError::InvalidContents { what: "an extra section uses a kind format v1 defines" });
+        }
+        if contents.extra_sections.iter().filter(|(k, _)| k == kind).count() > 1 {
+            return Err(MapError::InvalidContents { what: "two extra sections have the same kind" });
+        }
+    }
+
+    let mut planned = vec![
+        Planned::records(SectionKind::META, std::slice::from_ref(&meta)),
+        Planned::records(SectionKind::CAMERAS, contents.cameras),
+        Planned::records(SectionKind::IMAGES, contents.images),
+        Planned::records(SectionKind::NAMES, contents.names),
+        Planned::records(SectionKind::POINTS, contents.points),
+        Planned::records(SectionKind::OBSERVATIONS, contents.observations),
+        Planned { kind: SectionKind::DESCRIPTORS, elem_size: u32::try_from(elem).unwrap_or(1), bytes: contents.descriptors },
+    ];
+    if let Some(global) = contents.global {
+        planned.push(Planned::records(SectionKind::GLOBAL, global));
+    }
+    // PCA is one section (mean then components) but two slices; it is the only one.
+    let pca_parts: Option<[&[u8]; 2]> = contents.pca.map(|(mean, components)| [mean.as_bytes(), components.as_bytes()]);
+    let pca_index = pca_parts.map(|_| planned.len());
+    if pca_parts.is_some() {
+        planned.push(Planned { kind: SectionKind::PCA, elem_size: 4, bytes: &[] });
+    }
+    planned.push(Planned::records(SectionKind::GRID, contents.grid));
+    if let Some(text) = contents.provenance {
+        planned.push(Planned::records(SectionKind::PROVENANCE, text.as_bytes()));
+    }
+    for (kind, bytes) in contents.extra_sections {
+        planned.push(Planned { kind: *kind, elem_size: 1, bytes });
+    }
+    if planned.len() > MAX_SECTIONS {
+        return Err(MapError::InvalidContents { what: "too many sections" });
+    }
+
+    // Lay out: the table directly after the header, each section on the next 64-byte
+    // boundary, the file ending where the last section ends.
+    let table_end = TABLE_OFFSET + planned.len() * SECTION_ENTRY_SIZE;
+    let mut entries = Vec::with_capacity(planned.len());
+    let mut position = to_u64(table_end);
+    let mut file_len = position;
+    for (i, section) in planned.iter().enumerate() {
+        let (length, crc) = if Some(i) == pca_index {
+            let parts = pca_parts.unwrap_or([&[], &[]]);
+            let mut hasher = crc32fast::Hasher::new();
+            parts.iter().for_each(|p| hasher.update(p));
+            (to_u64(parts[0].len() + parts[1].len()), hasher.finalize())
+        } else {
+            (to_u64(section.bytes.len()), crc32fast::hash(section.bytes))
+        };
+        let offset = align_up(position).ok_or(MapError::InvalidContents { what: "map larger than 2^64 bytes" })?;
+        let count = length / u64::from(section.elem_size.max(1));
+        let mut entry = SectionEntry::new_zeroed();
+        entry.kind = U32::new(section.kind.0);
+        entry.offset = U64::new(offset);
+        entry.length = U64::new(length);
+        entry.count = U64::new(count);
+        entry.elem_size = U32::new(section.elem_size);
+        entry.crc32 = U32::new(crc);
+        entries.push(entry);
+        position = offset.checked_add(length).ok_or(MapError::InvalidContents { what: "map larger than 2^64 bytes" })?;
+        file_len = position;
+    }
+
+    let mut header = Header::new_zeroed();
+    header.magic = MAGIC;
+    header.version_major = U16::new(VERSION_MAJOR);
+    header.version_minor = U16::new(VERSION_MINOR);
+    header.section_count = U32::new(u32::try_from(entries.len()).unwrap_or(u32::MAX));
+    header.file_len = U64::new(file_len);
+    let table = entries.as_bytes();
+    header.header_crc32 = U32::new(header_crc(header.as_bytes(), table));
+
+    let mut out = CountingWriter { inner: writer, position: 0 };
+    out.write_all(header.as_bytes())?;
+    out.write_all(table)?;
+    debug_assert_eq!(out.position, to_u64(HEADER_SIZE + table.len()));
+    let mut sections = Vec::with_capacity(entries.len());
+    for (i, (section, entry)) in planned.iter().zip(&entries).enumerate() {
+        out.pad_to(entry.offset.get())?;
+        if Some(i) == pca_index {
+            for part in pca_parts.unwrap_or([&[], &[]]) {
+                out.write_all(part)?;
+            }
+        } else {
+            out.write_all(section.bytes)?;
+        }
+        sections.push(SectionSummary { kind: section.kind, offset: entry.offset.get(), bytes: entry.length.get() });
+    }
+    if out.position != file_len {
+        return Err(MapError::InvalidContents { what: "internal error: written length differs from the plan" });
+    }
+    out.inner.flush().map_err(MapError::Write)?;
+    Ok(WriteSummary { total_bytes: file_len, sections })
+}
