@@ -11,6 +11,7 @@
 //! - [`eval`]: the benchmark's pose errors and tables.
 //! - [`cmd`]: one file per subcommand.
 
+pub mod atomic;
 pub mod cmd;
 pub mod dataset;
 pub mod eval;

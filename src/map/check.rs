@@ -48,7 +48,12 @@ pub(crate) fn check_counts(meta: &MapMeta, counts: &Counts) -> Result<Descriptor
         .observations
         .checked_mul(u64::from(meta.descriptor_dim.get()))
         .ok_or(overflow("observations x descriptor_dim overflows"))?;
-    size(SectionKind::DESCRIPTORS, "count (observations x descriptor_dim)", descriptor_scalars, counts.descriptor_scalars)?;
+    size(
+        SectionKind::DESCRIPTORS,
+        "count (observations x descriptor_dim)",
+        descriptor_scalars,
+        counts.descriptor_scalars,
+    )?;
 
     let cells = u64::from(meta.grid_nu.get())
         .checked_mul(u64::from(meta.grid_nv.get()))
@@ -111,10 +116,11 @@ pub(crate) fn check_records(r: &Records<'_>) -> Result<(), MapError> {
         }
         let start = usize::try_from(image.name_offset.get()).ok();
         let len = usize::try_from(image.name_len.get()).ok();
-        let name = start
-            .zip(len)
-            .and_then(|(s, l)| r.names.get(s..s.checked_add(l)?))
-            .ok_or(bad(SectionKind::IMAGES, i, "name range outside NAMES"))?;
+        let name = start.zip(len).and_then(|(s, l)| r.names.get(s..s.checked_add(l)?)).ok_or(bad(
+            SectionKind::IMAGES,
+            i,
+            "name range outside NAMES",
+        ))?;
         if std::str::from_utf8(name).is_err() {
             return Err(bad(SectionKind::IMAGES, i, "name is not valid UTF-8"));
         }
@@ -123,9 +129,11 @@ pub(crate) fn check_records(r: &Records<'_>) -> Result<(), MapError> {
         if image.obs_start.get() != next_obs {
             return Err(bad(SectionKind::IMAGES, i, "obs_start does not follow the previous image's observations"));
         }
-        next_obs = next_obs
-            .checked_add(u64::from(image.obs_count.get()))
-            .ok_or(bad(SectionKind::IMAGES, i, "observation range overflows"))?;
+        next_obs = next_obs.checked_add(u64::from(image.obs_count.get())).ok_or(bad(
+            SectionKind::IMAGES,
+            i,
+            "observation range overflows",
+        ))?;
     }
     if u64::try_from(r.observations.len()).ok() != Some(next_obs) {
         return Err(MapError::Corrupt { what: "image observation ranges do not cover OBSERVATIONS exactly" });
@@ -139,7 +147,11 @@ pub(crate) fn check_records(r: &Records<'_>) -> Result<(), MapError> {
 
     let labelled = r.meta.has_labels.get() != 0;
     for (i, point) in r.points.iter().enumerate() {
-        let valid = if labelled { usize::from(point.label) < NUM_CLASSES || point.label == NO_LABEL } else { point.label == NO_LABEL };
+        let valid = if labelled {
+            usize::from(point.label) < NUM_CLASSES || point.label == NO_LABEL
+        } else {
+            point.label == NO_LABEL
+        };
         if !valid {
             return Err(bad(SectionKind::POINTS, i, "label is not a Cityscapes trainId (or 255 in an unlabelled map)"));
         }
@@ -157,10 +169,10 @@ pub(crate) fn check_records(r: &Records<'_>) -> Result<(), MapError> {
         return Err(MapError::Corrupt { what: "the last GRID offset is not the number of points" });
     }
 
-    if let Some(text) = r.provenance {
-        if std::str::from_utf8(text).is_err() {
-            return Err(MapError::Corrupt { what: "PROVENANCE is not valid UTF-8" });
-        }
+    if let Some(text) = r.provenance
+        && std::str::from_utf8(text).is_err()
+    {
+        return Err(MapError::Corrupt { what: "PROVENANCE is not valid UTF-8" });
     }
     Ok(())
 }

@@ -11,7 +11,7 @@ use super::layout::SectionKind;
 #[non_exhaustive]
 pub enum MapError {
     /// The file could not be opened or mapped.
-    #[error("cannot read map file {}: {source}; check the path and its permissions", path.display())]
+    #[error("cannot read map file {}; check the path and its permissions", path.display())]
     Io {
         /// The file.
         path: PathBuf,
@@ -20,16 +20,20 @@ pub enum MapError {
         source: std::io::Error,
     },
     /// Writing the map failed.
-    #[error("writing the map failed: {0}; check the destination's free space and permissions")]
+    #[error("writing the map failed; check the destination's free space and permissions")]
     Write(#[source] std::io::Error),
     /// The file does not start with `SEMLOCMP`.
-    #[error("not a semloc map (first bytes {got:02x?}, expected \"SEMLOCMP\"); pass a file written by `map-tools pack`")]
+    #[error(
+        "not a semloc map (first bytes {got:02x?}, expected \"SEMLOCMP\"); pass a file written by `map-tools pack`"
+    )]
     BadMagic {
         /// The first eight bytes found (zero-padded when the file is shorter).
         got: [u8; 8],
     },
     /// The major version is not the one this build reads.
-    #[error("map format major version {got} is not supported (this build reads version {expected}); re-generate the map with this release's `map-tools pack`")]
+    #[error(
+        "map format major version {got} is not supported (this build reads version {expected}); re-generate the map with this release's `map-tools pack`"
+    )]
     Version {
         /// The major version this build reads.
         expected: u16,
@@ -37,7 +41,9 @@ pub enum MapError {
         got: u16,
     },
     /// The file is shorter than its header or table says.
-    #[error("map file is truncated: {len} bytes, but at least {needed} are needed; the copy is incomplete, copy it again or re-generate the map with `map-tools pack`")]
+    #[error(
+        "map file is truncated: {len} bytes, but at least {needed} are needed; the copy is incomplete, copy it again or re-generate the map with `map-tools pack`"
+    )]
     Truncated {
         /// Bytes needed.
         needed: u64,
@@ -45,7 +51,9 @@ pub enum MapError {
         len: u64,
     },
     /// The file is longer than its header says.
-    #[error("map file has {len} bytes but its header says {header}; the file was appended to or damaged, re-generate the map with `map-tools pack`")]
+    #[error(
+        "map file has {len} bytes but its header says {header}; the file was appended to or damaged, re-generate the map with `map-tools pack`"
+    )]
     TrailingBytes {
         /// Length from the header.
         header: u64,
@@ -53,7 +61,9 @@ pub enum MapError {
         len: u64,
     },
     /// The header lists more sections than any valid file has.
-    #[error("map header lists {count} sections (at most {max} allowed); the header is damaged, re-generate the map with `map-tools pack`")]
+    #[error(
+        "map header lists {count} sections (at most {max} allowed); the header is damaged, re-generate the map with `map-tools pack`"
+    )]
     TooManySections {
         /// Sections listed.
         count: u64,
@@ -61,7 +71,9 @@ pub enum MapError {
         max: u64,
     },
     /// The CRC-32 of the header and section table does not match.
-    #[error("map header checksum mismatch (stored {expected:#010x}, computed {got:#010x}); the file is damaged, re-generate the map with `map-tools pack`")]
+    #[error(
+        "map header checksum mismatch (stored {expected:#010x}, computed {got:#010x}); the file is damaged, re-generate the map with `map-tools pack`"
+    )]
     HeaderChecksum {
         /// Stored CRC.
         expected: u32,
@@ -69,7 +81,9 @@ pub enum MapError {
         got: u32,
     },
     /// A section lies (partly) outside the file.
-    #[error("section {kind} at offset {offset} with length {length} lies outside the file ({file_len} bytes); the file is damaged, re-generate the map with `map-tools pack`")]
+    #[error(
+        "section {kind} at offset {offset} with length {length} lies outside the file ({file_len} bytes); the file is damaged, re-generate the map with `map-tools pack`"
+    )]
     SectionOutOfBounds {
         /// The section.
         kind: SectionKind,
@@ -81,7 +95,9 @@ pub enum MapError {
         file_len: u64,
     },
     /// A section does not start on a 64-byte boundary.
-    #[error("section {kind} starts at offset {offset}, not a multiple of 64; the file is damaged, re-generate the map with `map-tools pack`")]
+    #[error(
+        "section {kind} starts at offset {offset}, not a multiple of 64; the file is damaged, re-generate the map with `map-tools pack`"
+    )]
     SectionMisaligned {
         /// The section.
         kind: SectionKind,
@@ -89,7 +105,9 @@ pub enum MapError {
         offset: u64,
     },
     /// Sections overlap, overlap the table, or are not in ascending offset order.
-    #[error("section {kind} overlaps the section table or an earlier section; the file is damaged, re-generate the map with `map-tools pack`")]
+    #[error(
+        "section {kind} overlaps the section table or an earlier section; the file is damaged, re-generate the map with `map-tools pack`"
+    )]
     SectionOverlap {
         /// The section.
         kind: SectionKind,
@@ -101,7 +119,9 @@ pub enum MapError {
         kind: SectionKind,
     },
     /// A section's size, count or element size disagrees with the format or with META.
-    #[error("section {kind}: {what} is {got}, expected {expected}; the file is damaged or inconsistent, re-generate the map with `map-tools pack`")]
+    #[error(
+        "section {kind}: {what} is {got}, expected {expected}; the file is damaged or inconsistent, re-generate the map with `map-tools pack`"
+    )]
     SectionSize {
         /// The section.
         kind: SectionKind,
@@ -119,7 +139,9 @@ pub enum MapError {
         kind: SectionKind,
     },
     /// A section's bytes do not match its CRC-32.
-    #[error("section {kind} checksum mismatch (stored {expected:#010x}, computed {got:#010x}); the file is damaged, re-generate the map with `map-tools pack`")]
+    #[error(
+        "section {kind} checksum mismatch (stored {expected:#010x}, computed {got:#010x}); the file is damaged, re-generate the map with `map-tools pack`"
+    )]
     SectionChecksum {
         /// The section.
         kind: SectionKind,
@@ -135,7 +157,9 @@ pub enum MapError {
         offset: u64,
     },
     /// META names a descriptor storage kind this build does not know.
-    #[error("unknown descriptor kind {got} in META (known: 0 = u8, 1 = f16, 2 = i8); re-generate the map with `map-tools pack`")]
+    #[error(
+        "unknown descriptor kind {got} in META (known: 0 = u8, 1 = f16, 2 = i8); re-generate the map with `map-tools pack`"
+    )]
     DescriptorKind {
         /// The stored code.
         got: u32,

@@ -51,21 +51,23 @@ impl ExampleMap {
     /// Generates the map for `seed`.
     pub fn new(seed: u64) -> Self {
         let mut rng = SplitMix64::new(seed);
-        let mut meta = MapMeta::default();
-        meta.origin = [F64::new(412_345.5), F64::new(6_178_901.25), F64::new(48.0)];
-        meta.descriptor_dim = U32::new(DESCRIPTOR_DIM);
-        meta.descriptor_kind = U32::new(DescriptorKind::U8 as u32);
-        meta.global_dim = U32::new(GLOBAL_DIM);
-        meta.global_source_dim = U32::new(GLOBAL_SOURCE_DIM);
-        meta.has_labels = U32::new(1);
-        meta.theta_floor_rad = F32::new(0.1);
-        meta.up = [F32::new(0.0), F32::new(0.0), F32::new(1.0)];
-        meta.grid_axis_u = [F32::new(1.0), F32::new(0.0), F32::new(0.0)];
-        meta.grid_axis_v = [F32::new(0.0), F32::new(1.0), F32::new(0.0)];
-        meta.grid_origin_uv = [F32::new(0.0), F32::new(0.0)];
-        meta.grid_cell_size = F32::new(5.0);
-        meta.grid_nu = U32::new(4);
-        meta.grid_nv = U32::new(3);
+        let meta = MapMeta {
+            origin: [F64::new(412_345.5), F64::new(6_178_901.25), F64::new(48.0)],
+            descriptor_dim: U32::new(DESCRIPTOR_DIM),
+            descriptor_kind: U32::new(DescriptorKind::U8 as u32),
+            global_dim: U32::new(GLOBAL_DIM),
+            global_source_dim: U32::new(GLOBAL_SOURCE_DIM),
+            has_labels: U32::new(1),
+            theta_floor_rad: F32::new(0.1),
+            up: [F32::new(0.0), F32::new(0.0), F32::new(1.0)],
+            grid_axis_u: [F32::new(1.0), F32::new(0.0), F32::new(0.0)],
+            grid_axis_v: [F32::new(0.0), F32::new(1.0), F32::new(0.0)],
+            grid_origin_uv: [F32::new(0.0), F32::new(0.0)],
+            grid_cell_size: F32::new(5.0),
+            grid_nu: U32::new(4),
+            grid_nv: U32::new(3),
+            ..MapMeta::default()
+        };
 
         let cameras = [
             Camera::new(CameraModelId::SimpleRadial, 1024, 768, &[800.0, 512.0, 384.0, -0.02]),
@@ -126,14 +128,13 @@ impl ExampleMap {
                 descriptors.extend((0..DESCRIPTOR_DIM).map(|_| (rng.next_u64() >> 56) as u8));
             }
         }
-        let random_f32 = |rng: &mut SplitMix64, n: u32| (0..n).map(|_| F32::new(rng.normal() as f32)).collect::<Vec<_>>();
+        let random_f32 =
+            |rng: &mut SplitMix64, n: u32| (0..n).map(|_| F32::new(rng.normal() as f32)).collect::<Vec<_>>();
         let global = random_f32(&mut rng, NUM_IMAGES * GLOBAL_DIM);
         let pca_mean = random_f32(&mut rng, GLOBAL_SOURCE_DIM);
         let pca_components = random_f32(&mut rng, GLOBAL_DIM * GLOBAL_SOURCE_DIM);
-        let provenance = format!(
-            "{{\"tool\":\"semloc ExampleMap\",\"version\":\"{}\",\"seed\":{seed}}}",
-            env!("CARGO_PKG_VERSION")
-        );
+        let provenance =
+            format!("{{\"tool\":\"semloc ExampleMap\",\"version\":\"{}\",\"seed\":{seed}}}", env!("CARGO_PKG_VERSION"));
         ExampleMap {
             meta,
             cameras,

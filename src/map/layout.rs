@@ -346,7 +346,7 @@ impl MapMeta {
 
 /// `floor(x)` clamped to `[0, n)`; NaN goes to 0. `n > 0`.
 fn clamp_cell(x: f32, n: u32) -> u32 {
-    if !(x >= 0.0) {
+    if x.is_nan() || x < 0.0 {
         return 0;
     }
     // Float-to-int `as` saturates, and the value is clamped right after.
@@ -431,7 +431,14 @@ pub struct ImageRecord {
 
 impl ImageRecord {
     /// A record with a local-frame pose and the given name and observation ranges.
-    pub fn new(camera: u32, name_offset: u32, name_len: u32, obs_start: u64, obs_count: u32, pose_local: &Pose) -> Self {
+    pub fn new(
+        camera: u32,
+        name_offset: u32,
+        name_len: u32,
+        obs_start: u64,
+        obs_count: u32,
+        pose_local: &Pose,
+    ) -> Self {
         let mut record = Self::new_zeroed();
         record.camera = U32::new(camera);
         record.name_offset = U32::new(name_offset);

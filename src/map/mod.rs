@@ -22,9 +22,7 @@ mod writer;
 pub use crate::sys::mmap::MappedFile;
 pub use error::MapError;
 pub use example::ExampleMap;
-pub use layout::{
-    CameraRecord, DescriptorKind, ImageRecord, MapMeta, ObservationRecord, PointRecord, SectionKind,
-};
+pub use layout::{CameraRecord, DescriptorKind, ImageRecord, MapMeta, ObservationRecord, PointRecord, SectionKind};
 pub use reader::{Map, SectionReport};
 pub use writer::{MapContents, SectionSummary, WriteSummary, write_map};
 /// zerocopy's little-endian scalar types used by every record.

@@ -152,15 +152,14 @@ impl<D: AsRef<[u8]>> Map<D> {
 
         // The table is bounded by MAX_SECTIONS so opening stays O(1) whatever the header says.
         let count = header.section_count.get();
-        let count_usize = usize::try_from(count).ok().filter(|c| *c <= MAX_SECTIONS).ok_or(MapError::TooManySections {
-            count: u64::from(count),
-            max: to_u64(MAX_SECTIONS),
-        })?;
+        let count_usize = usize::try_from(count)
+            .ok()
+            .filter(|c| *c <= MAX_SECTIONS)
+            .ok_or(MapError::TooManySections { count: u64::from(count), max: to_u64(MAX_SECTIONS) })?;
         // Both factors are bounded by small constants (checked at compile time in layout).
         let table_end = TABLE_OFFSET + count_usize * SECTION_ENTRY_SIZE;
-        let table_bytes = bytes
-            .get(TABLE_OFFSET..table_end)
-            .ok_or(MapError::Truncated { needed: to_u64(table_end), len })?;
+        let table_bytes =
+            bytes.get(TABLE_OFFSET..table_end).ok_or(MapError::Truncated { needed: to_u64(table_end), len })?;
 
         let file_len = header.file_len.get();
         if file_len > len {
@@ -179,25 +178,32 @@ impl<D: AsRef<[u8]>> Map<D> {
             return Err(MapError::HeaderChecksum { expected: stored, got: computed });
         }
 
-        let entries = <[SectionEntry]>::ref_from_bytes(table_bytes).map_err(|_| MapError::Corrupt { what: "section table" })?;
+        // Reserved bytes are zero in every v1 file (minor versions add sections, never
+        // fields), so non-zero ones mean a writer this reader does not understand.
+        if header.reserved.iter().any(|b| *b != 0) {
+            return Err(MapError::Corrupt { what: "reserved header bytes are not zero" });
+        }
+        let entries =
+            <[SectionEntry]>::ref_from_bytes(table_bytes).map_err(|_| MapError::Corrupt { what: "section table" })?;
         let mut sections: Vec<Located> = Vec::with_capacity(entries.len());
         let mut previous_end = to_u64(table_end);
         for entry in entries {
             let kind = entry.kind();
             let offset = entry.offset.get();
             let length = entry.length.get();
+            if entry.reserved.get() != 0 {
+                return Err(MapError::Corrupt { what: "reserved section table bytes are not zero" });
+            }
             if sections.iter().any(|s| s.entry.kind() == kind) {
                 return Err(MapError::DuplicateSection { kind });
             }
             if offset % to_u64(SECTION_ALIGN) != 0 {
                 return Err(MapError::SectionMisaligned { kind, offset });
             }
-            let end = offset.checked_add(length).filter(|end| *end <= file_len).ok_or(MapError::SectionOutOfBounds {
-                kind,
-                offset,
-                length,
-                file_len,
-            })?;
+            let end = offset
+                .checked_add(length)
+                .filter(|end| *end <= file_len)
+                .ok_or(MapError::SectionOutOfBounds { kind, offset, length, file_len })?;
             // Ascending, non-overlapping sections make the gaps (checked for zeros by
             // verify) a simple walk, and rule out two views of the same bytes.
             if offset < previous_end {
@@ -213,15 +219,15 @@ impl<D: AsRef<[u8]>> Map<D> {
                     got: length,
                 });
             }
-            if let Some(elem) = kind.fixed_elem_size() {
-                if entry.elem_size.get() != elem {
-                    return Err(MapError::SectionSize {
-                        kind,
-                        what: "element size",
-                        expected: u64::from(elem),
-                        got: u64::from(entry.elem_size.get()),
-                    });
-                }
+            if let Some(elem) = kind.fixed_elem_size()
+                && entry.elem_size.get() != elem
+            {
+                return Err(MapError::SectionSize {
+                    kind,
+                    what: "element size",
+                    expected: u64::from(elem),
+                    got: u64::from(entry.elem_size.get()),
+                });
             }
             // Both fit in usize: end <= file_len == bytes.len().
             let start = usize::try_from(offset).map_err(|_| MapError::Corrupt { what: "offset" })?;
@@ -260,7 +266,8 @@ impl<D: AsRef<[u8]>> Map<D> {
             grid: count_of(SectionKind::GRID).unwrap_or(0),
         };
         let descriptor_kind = check::check_counts(&meta, &counts)?;
-        let descriptors = find(SectionKind::DESCRIPTORS).ok_or(MapError::MissingSection { kind: SectionKind::DESCRIPTORS })?;
+        let descriptors =
+            find(SectionKind::DESCRIPTORS).ok_or(MapError::MissingSection { kind: SectionKind::DESCRIPTORS })?;
         let elem = descriptor_kind.elem_size();
         if usize::try_from(descriptors.entry.elem_size.get()).ok() != Some(elem) {
             return Err(MapError::SectionSize {
@@ -288,7 +295,8 @@ impl<D: AsRef<[u8]>> Map<D> {
         let table_end = TABLE_OFFSET + self.sections.len() * SECTION_ENTRY_SIZE;
         let header = bytes.get(..HEADER_SIZE).ok_or(MapError::Corrupt { what: "header" })?;
         let table = bytes.get(TABLE_OFFSET..table_end).ok_or(MapError::Corrupt { what: "section table" })?;
-        let stored = Header::read_from_bytes(header).map_err(|_| MapError::Corrupt { what: "header" })?.header_crc32.get();
+        let stored =
+            Header::read_from_bytes(header).map_err(|_| MapError::Corrupt { what: "header" })?.header_crc32.get();
         let computed = header_crc(header, table);
         if stored != computed {
             return Err(MapError::HeaderChecksum { expected: stored, got: computed });

@@ -150,16 +150,17 @@ pub fn write_map<W: Write>(writer: W, contents: &MapContents<'_>) -> Result<Writ
     if u32::try_from(contents.points.len()).is_err() {
         return Err(MapError::InvalidContents { what: "more points than a u32 index can address" });
     }
-    let descriptor_kind = meta.descriptor_kind().ok_or(MapError::InvalidContents { what: "unknown descriptor_kind" })?;
+    let descriptor_kind =
+        meta.descriptor_kind().ok_or(MapError::InvalidContents { what: "unknown descriptor_kind" })?;
     let elem = descriptor_kind.elem_size();
-    if contents.descriptors.len() % elem != 0 {
+    if !contents.descriptors.len().is_multiple_of(elem) {
         return Err(MapError::InvalidContents { what: "descriptor bytes are not a whole number of scalars" });
     }
     let pca_joined_len = contents.pca.map(|(mean, components)| to_u64(mean.len()) + to_u64(components.len()));
-    if let Some((mean, _)) = contents.pca {
-        if usize::try_from(meta.global_source_dim.get()).ok() != Some(mean.len()) {
-            return Err(MapError::InvalidContents { what: "PCA mean length is not global_source_dim" });
-        }
+    if let Some((mean, _)) = contents.pca
+        && usize::try_from(meta.global_source_dim.get()).ok() != Some(mean.len())
+    {
+        return Err(MapError::InvalidContents { what: "PCA mean length is not global_source_dim" });
     }
     let counts = Counts {
         cameras: to_u64(contents.cameras.len()),
@@ -199,7 +200,11 @@ pub fn write_map<W: Write>(writer: W, contents: &MapContents<'_>) -> Result<Writ
         Planned::records(SectionKind::NAMES, contents.names),
         Planned::records(SectionKind::POINTS, contents.points),
         Planned::records(SectionKind::OBSERVATIONS, contents.observations),
-        Planned { kind: SectionKind::DESCRIPTORS, elem_size: u32::try_from(elem).unwrap_or(1), bytes: contents.descriptors },
+        Planned {
+            kind: SectionKind::DESCRIPTORS,
+            elem_size: u32::try_from(elem).unwrap_or(1),
+            bytes: contents.descriptors,
+        },
     ];
     if let Some(global) = contents.global {
         planned.push(Planned::records(SectionKind::GLOBAL, global));
@@ -246,7 +251,8 @@ pub fn write_map<W: Write>(writer: W, contents: &MapContents<'_>) -> Result<Writ
         entry.elem_size = U32::new(section.elem_size);
         entry.crc32 = U32::new(crc);
         entries.push(entry);
-        position = offset.checked_add(length).ok_or(MapError::InvalidContents { what: "map larger than 2^64 bytes" })?;
+        position =
+            offset.checked_add(length).ok_or(MapError::InvalidContents { what: "map larger than 2^64 bytes" })?;
         file_len = position;
     }
 
