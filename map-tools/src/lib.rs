@@ -12,6 +12,7 @@
 //! - [`plot`]: small PNG plots (cumulative curves, bar charts) with an embedded font.
 //! - [`cmd`]: one file per subcommand.
 
+pub mod atomic;
 pub mod cmd;
 pub mod dataset;
 pub mod eval;
