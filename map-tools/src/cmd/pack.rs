@@ -1,12 +1,216 @@
-//! `map-tools pack` (not built yet).
+//! `map-tools pack`: compile an SfM model, its local features, label images and global
+//! descriptors into one map file, written atomically.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use semloc::semantics::classes::{CLASS_NAMES, NUM_CLASSES};
+
+use crate::dataset::DatasetPaths;
+use crate::import::colmap_db::{ColmapDatabase, FeatureSource};
+use crate::import::colmap_model::read_model;
+use crate::import::global::read_global_descriptors;
+use crate::import::hloc_features::HlocFeatures;
+use crate::import::labels::{LabelFormat, label_path, read_label_png, sample_label};
+use crate::model::ImageDef;
+use crate::pack::{FloatEncoding, PackOptions, PackSources, compile, write::write_packed};
 
 /// Arguments of `map-tools pack`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// A dataset folder (sfm/, database.db, labels/, global_descriptors.npy): fills in
+    /// every input below that is not given explicitly.
+    #[arg(long, value_name = "DIR")]
+    pub dataset: Option<PathBuf>,
+    /// COLMAP sparse model folder (binary or text, detected).
+    #[arg(long, value_name = "DIR")]
+    pub sfm: Option<PathBuf>,
+    /// COLMAP database.db with the database images' keypoints and descriptors.
+    #[arg(long, value_name = "DB", conflicts_with = "features")]
+    pub database: Option<PathBuf>,
+    /// hloc features.h5 with the database images' keypoints and descriptors.
+    #[arg(long, value_name = "H5")]
+    pub features: Option<PathBuf>,
+    /// Folder of label PNGs, `<labels>/<image name with .png>`.
+    #[arg(long, value_name = "DIR")]
+    pub labels: Option<PathBuf>,
+    /// Label PNG contents: Cityscapes trainIds (0-18, 255) or labelIds.
+    #[arg(long, value_enum, default_value = "trainids")]
+    pub label_format: LabelFormatArg,
+    /// Global descriptors: .npy (+ _names.txt), hloc .h5, or a kapture global_features folder.
+    #[arg(long, value_name = "PATH")]
+    pub global: Option<PathBuf>,
+    /// Reduce global descriptors to N dimensions by PCA learnt on the database.
+    #[arg(long, value_name = "N")]
+    pub global_dims: Option<usize>,
+    /// Storage of float local descriptors (uint8 descriptors are stored as they are).
+    #[arg(long, value_enum, default_value = "f16")]
+    pub descriptors: FloatEncoding,
+    /// Floor of the Eq. (1) viewing-angle bound, degrees.
+    #[arg(long, default_value_t = 10.0)]
+    pub theta_floor_deg: f64,
+    /// Output map file.
+    #[arg(short = 'o', long = "output", value_name = "MAP")]
+    pub output: PathBuf,
+}
+
+/// `--label-format` values.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum LabelFormatArg {
+    /// Cityscapes trainIds (0-18, 255 = ignore).
+    Trainids,
+    /// Cityscapes labelIds (0-33), mapped to trainIds.
+    Labelids,
+}
+
+struct Inputs {
+    sfm: PathBuf,
+    database: Option<PathBuf>,
+    features: Option<PathBuf>,
+    labels: Option<PathBuf>,
+    global: Option<PathBuf>,
+}
+
+fn resolve(args: &Args) -> Result<Inputs> {
+    let ds = args.dataset.as_ref().map(DatasetPaths::new);
+    let existing = |p: &Path| p.exists().then(|| p.to_path_buf());
+    let sfm = args.sfm.clone().or_else(|| ds.as_ref().map(|d| d.sfm.clone())).context("give --sfm DIR (or --dataset DIR)")?;
+    let mut database = args.database.clone();
+    if database.is_none() && args.features.is_none() {
+        database = ds.as_ref().and_then(|d| existing(&d.database));
+    }
+    if database.is_none() && args.features.is_none() {
+        bail!("give the database images' features: --database DB or --features H5 (or --dataset DIR with a database.db)");
+    }
+    let labels = args.labels.clone().or_else(|| ds.as_ref().and_then(|d| existing(&d.labels)));
+    let global = args.global.clone().or_else(|| ds.as_ref().and_then(|d| existing(&d.global)));
+    for (what, p) in [("--sfm", Some(&sfm)), ("--database", database.as_ref()), ("--features", args.features.as_ref()), ("--labels", labels.as_ref()), ("--global", global.as_ref())] {
+        if let Some(p) = p {
+            if !p.exists() {
+                bail!("{what} {}: no such file or folder", p.display());
+            }
+        }
+    }
+    Ok(Inputs { sfm, database, features: args.features.clone(), labels, global })
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`map-tools pack` is not built yet")
+pub fn run(args: Args) -> Result<ExitCode> {
+    let started = Instant::now();
+    let inputs = resolve(&args)?;
+    let recon = read_model(&inputs.sfm).with_context(|| format!("reading the SfM model {}", inputs.sfm.display()))?;
+    eprintln!("model {}: {} cameras, {} images, {} points", inputs.sfm.display(), recon.cameras.len(), recon.images.len(), recon.points.len());
+
+    let mut source: Box<dyn FeatureSource> = match (&inputs.database, &inputs.features) {
+        (Some(db), _) => Box::new(ColmapDatabase::open(db)?),
+        (None, Some(h5)) => Box::new(HlocFeatures::open(h5)?),
+        (None, None) => unreachable!("resolve() demands one"),
+    };
+    let style = ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} ({eta} left)").unwrap_or_else(|_| ProgressStyle::default_bar());
+    let feature_bar = ProgressBar::new(recon.images.len() as u64).with_style(style.clone()).with_message("features");
+    let mut features = |img: &ImageDef| {
+        feature_bar.inc(1);
+        source.features_by_name(&img.name)
+    };
+
+    let label_format = match args.label_format {
+        LabelFormatArg::Trainids => LabelFormat::TrainIds,
+        LabelFormatArg::Labelids => LabelFormat::LabelIds,
+    };
+    let label_bar = ProgressBar::new(recon.images.len() as u64).with_style(style).with_message("labels");
+    let cameras = &recon.cameras;
+    let labels_dir = inputs.labels.clone();
+    let load_labels = |img: &ImageDef| -> Result<Box<dyn Fn([f64; 2]) -> u8>> {
+        label_bar.inc(1);
+        let dir = labels_dir.as_ref().context("no labels folder")?;
+        let path = label_path(dir, &img.name);
+        if !path.exists() {
+            bail!("label image {} for database image {} is missing", path.display(), img.name);
+        }
+        let label = read_label_png(&path, label_format)?;
+        let cam = cameras.get(&img.camera_id).with_context(|| format!("camera {} of image {}", img.camera_id, img.name))?;
+        let (w, h) = (cam.width as u32, cam.height as u32);
+        Ok(Box::new(move |xy: [f64; 2]| sample_label(&label, w, h, xy)))
+    };
+    let global = match &inputs.global {
+        Some(p) => Some(read_global_descriptors(p).with_context(|| format!("reading global descriptors {}", p.display()))?),
+        None => None,
+    };
+    let opts = PackOptions { global_dims: args.global_dims, float_encoding: args.descriptors, theta_floor_deg: args.theta_floor_deg, ..PackOptions::default() };
+    let sources = PackSources {
+        features: &mut features,
+        labels: if inputs.labels.is_some() { Some(&load_labels) } else { None },
+        global: global.as_ref(),
+    };
+    let packed = compile(&recon, sources, &opts)?;
+    feature_bar.finish_and_clear();
+    label_bar.finish_and_clear();
+
+    let provenance = serde_json::json!({
+        "tool": "map-tools pack",
+        "version": env!("CARGO_PKG_VERSION"),
+        "inputs": {
+            "sfm": inputs.sfm.display().to_string(),
+            "database": inputs.database.as_ref().map(|p| p.display().to_string()),
+            "features": inputs.features.as_ref().map(|p| p.display().to_string()),
+            "labels": inputs.labels.as_ref().map(|p| p.display().to_string()),
+            "global": inputs.global.as_ref().map(|p| p.display().to_string()),
+            "sfm_crc32": model_checksum(&inputs.sfm)?,
+        },
+        "options": {
+            "global_dims": args.global_dims,
+            "descriptors": format!("{:?}", args.descriptors),
+            "label_format": format!("{:?}", args.label_format),
+            "theta_floor_deg": args.theta_floor_deg,
+        },
+    })
+    .to_string();
+    let summary = crate::atomic::write_atomically(&args.output, |w| {
+        write_packed(&packed, &provenance, w)?;
+        Ok(())
+    })
+    .with_context(|| format!("writing {}", args.output.display()))?;
+    let _ = summary;
+
+    let s = &packed.stats;
+    println!("packed {} in {:.1} s", args.output.display(), started.elapsed().as_secs_f64());
+    println!("  images        {}", packed.images.len());
+    println!("  points        {} kept of {} ({} dynamic removed, {} degenerate)", packed.points.len(), s.points_in, s.points_dynamic, s.points_degenerate);
+    println!("  observations  {} kept of {}", packed.observations.len(), s.observations_in);
+    println!("  descriptors   {:?} x {}", packed.descriptor_kind, packed.descriptor_dim);
+    if let Some(g) = &packed.global {
+        match &g.pca {
+            Some(p) => println!("  global        {} -> {} dims by PCA ({:.1}% of the variance kept)", p.source_dim, g.dim, 100.0 * p.explained_fraction()),
+            None => println!("  global        {} dims", g.dim),
+        }
+    } else {
+        println!("  global        none (localize needs --pairs)");
+    }
+    if packed.has_labels {
+        let hist: Vec<String> = (0..NUM_CLASSES).filter(|&c| s.label_histogram[c] > 0).map(|c| format!("{} {}", CLASS_NAMES[c], s.label_histogram[c])).collect();
+        println!("  labels        {} (unlabelled {})", hist.join(", "), s.label_histogram[NUM_CLASSES]);
+    } else {
+        println!("  labels        none (geometric map: the semantic mode is unavailable)");
+    }
+    let written = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
+    println!("  file          {written} bytes");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// CRC-32 of the model files, so the provenance pins the exact input.
+fn model_checksum(dir: &Path) -> Result<String> {
+    let mut names: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("listing {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file())
+        .collect();
+    names.sort();
+    let mut hasher = crc32fast::Hasher::new();
+    for p in names {
+        hasher.update(&std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?);
+    }
+    Ok(format!("{:08x}", hasher.finalize()))
 }

@@ -17,6 +17,7 @@
 pub mod grid;
 pub mod labels;
 pub mod pca;
+pub mod write;
 
 use std::collections::{BTreeMap, HashMap};
 

@@ -1,0 +1,77 @@
+//! Serialises a [`PackedMap`] through `semloc::map`'s writer.
+
+use std::io::Write;
+
+use anyhow::{Context, Result};
+use glam::Vec3;
+use semloc::map::layout::{CameraRecord, ImageRecord, MapMeta, ObservationRecord, PointRecord};
+use semloc::map::{MapContents, WriteSummary, write_map};
+use semloc::map::{F32, F64, U32};
+
+use super::{PackedMap, StoredDescriptors};
+
+/// Writes `map` (with `provenance` JSON) to `out`. The output depends only on the inputs:
+/// the same map gives the same bytes.
+pub fn write_packed<W: Write>(map: &PackedMap, provenance: &str, out: W) -> Result<WriteSummary> {
+    let cameras: Vec<CameraRecord> = map.cameras.iter().map(CameraRecord::new).collect();
+    let mut names = Vec::new();
+    let mut images = Vec::with_capacity(map.images.len());
+    for img in &map.images {
+        let offset = u32::try_from(names.len()).context("image names exceed 4 GiB")?;
+        names.extend_from_slice(img.name.as_bytes());
+        let len = u32::try_from(img.name.len()).context("image name too long")?;
+        images.push(ImageRecord::new(img.camera, offset, len, img.obs_start, img.obs_count, &img.pose_local));
+    }
+    let points: Vec<PointRecord> = map
+        .points
+        .iter()
+        .map(|p| PointRecord::new(Vec3::from_array(p.position), Vec3::from_array(p.view_dir), p.d_min, p.d_max, p.theta, p.label))
+        .collect();
+    let observations: Vec<ObservationRecord> = map.observations.iter().map(|o| ObservationRecord::new(o.xy, o.point)).collect();
+    let grid: Vec<U32> = map.grid_cells.iter().map(|&c| U32::new(c)).collect();
+    let global: Option<Vec<F32>> = map.global.as_ref().map(|g| g.data.iter().map(|&v| F32::new(v)).collect());
+    let pca: Option<(Vec<F32>, Vec<F32>)> = map.global.as_ref().and_then(|g| g.pca.as_ref()).map(|p| {
+        (p.mean.iter().map(|&v| F32::new(v)).collect(), p.components.iter().map(|&v| F32::new(v)).collect())
+    });
+
+    let mut meta = MapMeta::default();
+    meta.origin = map.origin.to_array().map(F64::new);
+    meta.descriptor_dim = U32::new(map.descriptor_dim as u32);
+    let (kind, scale) = match map.descriptor_kind {
+        StoredDescriptors::U8 => (0, 1.0),
+        StoredDescriptors::F16 => (1, 1.0),
+        StoredDescriptors::I8 { scale } => (2, scale),
+    };
+    meta.descriptor_kind = U32::new(kind);
+    meta.descriptor_scale = F32::new(scale);
+    if let Some(g) = &map.global {
+        meta.global_dim = U32::new(g.dim as u32);
+        meta.global_source_dim = U32::new(g.pca.as_ref().map_or(g.dim, |p| p.source_dim) as u32);
+    }
+    meta.has_labels = U32::new(map.has_labels as u32);
+    meta.theta_floor_rad = F32::new(map.theta_floor);
+    let f3 = |v: glam::DVec3| [F32::new(v.x as f32), F32::new(v.y as f32), F32::new(v.z as f32)];
+    meta.up = f3(map.grid.up);
+    meta.grid_axis_u = f3(map.grid.axis_u);
+    meta.grid_axis_v = f3(map.grid.axis_v);
+    meta.grid_origin_uv = [F32::new(map.grid.origin_uv[0] as f32), F32::new(map.grid.origin_uv[1] as f32)];
+    meta.grid_cell_size = F32::new(map.grid.cell_size as f32);
+    meta.grid_nu = U32::new(map.grid.nu);
+    meta.grid_nv = U32::new(map.grid.nv);
+
+    let contents = MapContents {
+        meta,
+        cameras: &cameras,
+        images: &images,
+        names: &names,
+        points: &points,
+        observations: &observations,
+        descriptors: &map.descriptors,
+        global: global.as_deref(),
+        pca: pca.as_ref().map(|(m, c)| (m.as_slice(), c.as_slice())),
+        grid: &grid,
+        provenance: Some(provenance),
+        extra_sections: &[],
+    };
+    Ok(write_map(out, &contents)?)
+}
