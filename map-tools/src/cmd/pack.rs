@@ -57,6 +57,25 @@ pub struct Args {
     pub output: PathBuf,
 }
 
+impl Args {
+    /// The arguments of `pack --dataset DIR -o MAP` with every default.
+    pub fn for_dataset(dataset: &Path, output: &Path) -> Self {
+        Self {
+            dataset: Some(dataset.to_path_buf()),
+            sfm: None,
+            database: None,
+            features: None,
+            labels: None,
+            label_format: LabelFormatArg::Trainids,
+            global: None,
+            global_dims: None,
+            descriptors: FloatEncoding::F16,
+            theta_floor_deg: 10.0,
+            output: output.to_path_buf(),
+        }
+    }
+}
+
 /// `--label-format` values.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum LabelFormatArg {
