@@ -1,1 +1,1040 @@
 //! SIMD kernels chosen at run time.
+//!
+//! The matching and retrieval modules are safe Rust; the few loops that need
+//! `#[target_feature]` calls and raw loads live here. Every public (crate-visible) entry
+//! point is a safe function that (1) checks the CPU really has the kernel's features and
+//! (2) checks every slice length the loop relies on, then runs an `unsafe` inner loop that
+//! reads only inside those checked bounds.
+//!
+//! Layouts (set up by `matching`, documented there in full):
+//! - integer kinds, AVX-512 VNNI: queries in groups of 16 lanes; for group `g` and 4-byte
+//!   chunk `k`, 64 bytes `[lane][4 bytes]` at `(g * chunks + k) * 64`; db rows raw.
+//! - integer kinds, AVX2: groups of 8 lanes of i16 pairs, 32 bytes at `(g * pairs + k) * 32`
+//!   bytes; db rows widened to i16 (`pairs * 2` values per row).
+//! - float (F16 widened to f32): groups of `L` lanes (16 or 8), `L` f32 per dimension `k` at
+//!   `(g * dim + k) * L`; db rows as f32.
+//!
+//! Integer kernels track, per query lane, the two largest scores `s = 2 * acc - c_j` (with
+//! `c_j` a per-db-descriptor correction, so `dist = |q|^2 - s`) and the index of the largest;
+//! float kernels track the two smallest distances. Db descriptors are visited in increasing
+//! index and only a strictly better value replaces the best, so ties keep the lower index,
+//! exactly as the scalar reference in `matching` does.
+
+use std::sync::OnceLock;
+
+/// Which implementation of the matching and retrieval kernels runs.
+///
+/// Ordered from the most portable to the fastest. A kernel that the CPU lacks is never run:
+/// constructors downgrade it with [`Kernel::resolve`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Kernel {
+    /// Portable Rust, compiles and runs everywhere; the reference for exactness tests.
+    Scalar,
+    /// x86-64 AVX2 + FMA: `vpmaddwd` on widened i16 for integer descriptors, 256-bit FMA for
+    /// floats.
+    Avx2,
+    /// x86-64 AVX-512 F/BW/VL + VNNI: `vpdpbusd` (u8 x i8 -> i32) for integer descriptors,
+    /// 512-bit FMA for floats.
+    Avx512Vnni,
+}
+
+impl Kernel {
+    /// Every kernel, most portable first.
+    pub const ALL: [Kernel; 3] = [Kernel::Scalar, Kernel::Avx2, Kernel::Avx512Vnni];
+
+    /// The fastest kernel this CPU supports, detected once per process. Setting the
+    /// environment variable `SEMLOC_FORCE_SCALAR=1` forces [`Kernel::Scalar`].
+    pub fn detect() -> Kernel {
+        static DETECTED: OnceLock<Kernel> = OnceLock::new();
+        *DETECTED.get_or_init(|| {
+            if std::env::var_os("SEMLOC_FORCE_SCALAR").is_some_and(|v| v == "1") {
+                return Kernel::Scalar;
+            }
+            Kernel::ALL
+                .into_iter()
+                .rev()
+                .find(|k| k.is_supported())
+                .unwrap_or(Kernel::Scalar)
+        })
+    }
+
+    /// Whether this CPU can run the kernel (`Scalar` always can).
+    pub fn is_supported(self) -> bool {
+        match self {
+            Kernel::Scalar => true,
+            Kernel::Avx2 => has_avx2(),
+            Kernel::Avx512Vnni => has_avx512_vnni(),
+        }
+    }
+
+    /// `self` if supported, else the fastest supported kernel below it.
+    pub fn resolve(self) -> Kernel {
+        Kernel::ALL
+            .into_iter()
+            .rev()
+            .find(|k| *k <= self && k.is_supported())
+            .unwrap_or(Kernel::Scalar)
+    }
+
+    /// All kernels this CPU supports, most portable first (for exactness tests).
+    pub fn available() -> impl Iterator<Item = Kernel> {
+        Kernel::ALL.into_iter().filter(|k| k.is_supported())
+    }
+
+    /// Short lowercase name for reports ("scalar", "avx2", "avx512vnni").
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Scalar => "scalar",
+            Kernel::Avx2 => "avx2",
+            Kernel::Avx512Vnni => "avx512vnni",
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+fn has_avx2() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn has_avx2() -> bool {
+    false
+}
+
+#[cfg(target_arch = "x86_64")]
+fn has_avx512_vnni() -> bool {
+    has_avx2()
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512vnni")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn has_avx512_vnni() -> bool {
+    false
+}
+
+/// Lanes (query descriptors per register) of the integer and float matching kernels.
+pub(crate) const fn match_lanes(kernel: Kernel) -> usize {
+    match kernel {
+        Kernel::Scalar => 1,
+        Kernel::Avx2 => 8,
+        Kernel::Avx512Vnni => 16,
+    }
+}
+
+/// Running best-two state of a run of query lanes, shared by all matching kernels.
+pub(crate) struct BestInt<'a> {
+    /// Largest score per lane (`i32::MIN` = none yet).
+    pub best1: &'a mut [i32],
+    /// Second-largest score per lane (`i32::MIN` = none yet).
+    pub best2: &'a mut [i32],
+    /// Db index of `best1`.
+    pub index1: &'a mut [u32],
+}
+
+/// Running best-two state for float distances (smallest first; `+inf` = none yet).
+pub(crate) struct BestF32<'a> {
+    pub best1: &'a mut [f32],
+    pub best2: &'a mut [f32],
+    pub index1: &'a mut [u32],
+}
+
+/// One tile of integer db descriptors, as the kernel of `kernel` wants it.
+pub(crate) struct IntTile<'a> {
+    /// VNNI: raw rows (`count * dim` bytes). AVX2: rows widened to i16 in `i16_rows`.
+    pub raw_rows: &'a [u8],
+    pub i16_rows: &'a [i16],
+    pub count: usize,
+    /// Per-descriptor correction `c_j` (see module docs).
+    pub corrections: &'a [i32],
+    /// Index of the tile's first descriptor in the image.
+    pub first_index: u32,
+    /// I8 descriptors: the db side is signed (operands of `vpdpbusd` swap).
+    pub db_signed: bool,
+}
+
+/// Updates `best` (lanes `0..groups * lanes`) with one integer db tile.
+///
+/// `query` is the prepared query of the kernel's layout (`query_bytes` for VNNI,
+/// `query_i16` for AVX2); `dim` is the descriptor length in elements.
+///
+/// Panics (programmer error) if the kernel is unsupported or a length is inconsistent.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn int_tile(
+    kernel: Kernel,
+    query_bytes: &[u8],
+    query_i16: &[i16],
+    groups: usize,
+    dim: usize,
+    tile: &IntTile<'_>,
+    best: &mut BestInt<'_>,
+) {
+    assert!(
+        kernel.is_supported(),
+        "kernel {kernel:?} not supported by this CPU"
+    );
+    let lanes = match_lanes(kernel);
+    assert!(best.best1.len() >= groups * lanes);
+    assert!(best.best2.len() >= groups * lanes);
+    assert!(best.index1.len() >= groups * lanes);
+    assert!(tile.corrections.len() >= tile.count);
+    assert!(u32::try_from(tile.count).is_ok_and(|c| tile.first_index.checked_add(c).is_some()));
+    assert!(tile.first_index as usize + tile.count <= i32::MAX as usize);
+    match kernel {
+        Kernel::Scalar => unreachable!("the scalar path does not use int_tile"),
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512Vnni => {
+            assert!(dim % 4 == 0);
+            let chunks = dim / 4;
+            assert!(query_bytes.len() >= groups * chunks * 64);
+            assert!(tile.raw_rows.len() >= tile.count * dim);
+            // SAFETY: the CPU has AVX-512 F/BW/VNNI (asserted above) and every slice is at
+            // least as long as the loops read (asserted above, see `x86::vnni_tile`).
+            unsafe { x86::vnni_tile(query_bytes, groups, chunks, dim, tile, best) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2 => {
+            let pairs = dim.div_ceil(2);
+            assert!(query_i16.len() >= groups * pairs * 16);
+            assert!(tile.i16_rows.len() >= tile.count * pairs * 2);
+            // SAFETY: the CPU has AVX2 (asserted above); lengths asserted above.
+            unsafe { x86::avx2_int_tile(query_i16, groups, pairs, tile, best) }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => unreachable!("SIMD kernels exist only on x86-64"),
+    }
+}
+
+/// Updates `best` (lanes `0..groups * lanes`) with `count` f32 db rows of `dim` values.
+///
+/// `query` holds groups of `lanes` f32 per dimension. Each lane accumulates
+/// `acc = fma(q - d, q - d, acc)` over `k = 0..dim` in order, starting from `+0.0`, which the
+/// scalar reference reproduces bit for bit with `f32::mul_add`.
+pub(crate) fn f32_tile(
+    kernel: Kernel,
+    query: &[f32],
+    groups: usize,
+    dim: usize,
+    rows: &[f32],
+    count: usize,
+    first_index: u32,
+    best: &mut BestF32<'_>,
+) {
+    assert!(
+        kernel.is_supported(),
+        "kernel {kernel:?} not supported by this CPU"
+    );
+    let lanes = match_lanes(kernel);
+    assert!(query.len() >= groups * dim * lanes);
+    assert!(rows.len() >= count * dim);
+    assert!(best.best1.len() >= groups * lanes);
+    assert!(best.best2.len() >= groups * lanes);
+    assert!(best.index1.len() >= groups * lanes);
+    assert!(first_index as usize + count <= i32::MAX as usize);
+    match kernel {
+        Kernel::Scalar => unreachable!("the scalar path does not use f32_tile"),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has the features (asserted above); lengths asserted above.
+        Kernel::Avx512Vnni => unsafe {
+            x86::avx512_f32_tile(query, groups, dim, rows, count, first_index, best)
+        },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX2 + FMA (asserted above); lengths asserted above.
+        Kernel::Avx2 => unsafe {
+            x86::avx2_f32_tile(query, groups, dim, rows, count, first_index, best)
+        },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => unreachable!("SIMD kernels exist only on x86-64"),
+    }
+}
+
+/// Lane accumulators of the canonical f32 dot product (see [`dot_rows`]).
+pub(crate) const DOT_LANES: usize = 16;
+
+/// Dot products of `query` (`dim` values) with `out.len()` consecutive rows of `rows`
+/// (little-endian f32, any alignment), in the canonical order shared by all kernels: element
+/// `i` goes to lane `i % 16`, each lane accumulates `fma(row[i], query[i], acc)` in increasing
+/// `i` from `+0.0` (missing tail elements count as `fma(0, 0, acc)`), then the lanes are
+/// summed `l + (l + 8)`, then `l + (l + 4)`, `l + (l + 2)`, `0 + 1`.
+pub(crate) fn dot_rows(
+    kernel: Kernel,
+    query: &[f32],
+    rows: &[zerocopy::little_endian::F32],
+    dim: usize,
+    out: &mut [f32],
+) {
+    assert!(
+        kernel.is_supported(),
+        "kernel {kernel:?} not supported by this CPU"
+    );
+    assert!(query.len() >= dim);
+    assert!(rows.len() >= out.len() * dim);
+    match kernel {
+        Kernel::Scalar => {
+            for (score, row) in out.iter_mut().zip(rows.chunks_exact(dim.max(1))) {
+                *score = dot_scalar(&query[..dim], row);
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX-512 F present (asserted above); lengths asserted above; x86-64 is
+        // little-endian so the `F32` bytes are native f32.
+        Kernel::Avx512Vnni => unsafe { x86::avx512_dot_rows(query, rows, dim, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX2 + FMA present (asserted above); lengths as above.
+        Kernel::Avx2 => unsafe { x86::avx2_dot_rows(query, rows, dim, out) },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => unreachable!("SIMD kernels exist only on x86-64"),
+    }
+}
+
+/// The scalar reference of the canonical dot product (see [`dot_rows`]).
+pub(crate) fn dot_scalar(query: &[f32], row: &[zerocopy::little_endian::F32]) -> f32 {
+    let mut acc = [0.0f32; DOT_LANES];
+    for (q, r) in query.chunks(DOT_LANES).zip(row.chunks(DOT_LANES)) {
+        for lane in 0..DOT_LANES {
+            let (a, b) = match (r.get(lane), q.get(lane)) {
+                (Some(a), Some(b)) => (a.get(), *b),
+                _ => (0.0, 0.0),
+            };
+            acc[lane] = a.mul_add(b, acc[lane]);
+        }
+    }
+    let mut width = DOT_LANES / 2;
+    while width > 0 {
+        for lane in 0..width {
+            acc[lane] += acc[lane + width];
+        }
+        width /= 2;
+    }
+    acc[0]
+}
+
+/// Multiply-adds per second of a register-only loop of the instruction the integer matcher
+/// of `kernel` uses, on the calling thread: `vpdpbusd zmm` (64 per instruction) for
+/// AVX-512 VNNI, `vpmaddwd ymm` + `vpaddd ymm` (16 per pair) for AVX2, and a scalar i32
+/// multiply-add chain for `Scalar` (nominal only). Takes about 0.1 s.
+pub fn peak_madd_rate(kernel: Kernel) -> f64 {
+    let kernel = kernel.resolve();
+    measure_rate(|iterations| match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the kernel is supported (resolved above).
+        Kernel::Avx512Vnni => unsafe { x86::peak_vpdpbusd(iterations) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the kernel is supported (resolved above).
+        Kernel::Avx2 => unsafe { x86::peak_vpmaddwd(iterations) },
+        _ => peak_scalar(iterations),
+    })
+}
+
+/// Multiply-adds per second of a register-only loop of the f32 FMA the float matcher and
+/// retrieval of `kernel` use (`vfmadd231ps zmm`/`ymm`; scalar `f32::mul_add` chains for
+/// `Scalar`, nominal only). Takes about 0.1 s.
+pub fn peak_fma_rate(kernel: Kernel) -> f64 {
+    let kernel = kernel.resolve();
+    measure_rate(|iterations| match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the kernel is supported (resolved above).
+        Kernel::Avx512Vnni => unsafe { x86::peak_fma512(iterations) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the kernel is supported (resolved above).
+        Kernel::Avx2 => unsafe { x86::peak_fma256(iterations) },
+        _ => peak_scalar(iterations),
+    })
+}
+
+/// Runs `run(iterations)` (which returns the multiply-adds it did) a few times with growing
+/// counts and returns the best rate.
+fn measure_rate(mut run: impl FnMut(u64) -> u64) -> f64 {
+    let mut iterations = 1u64 << 14;
+    let mut best = 0.0f64;
+    let mut measured = 0.0f64;
+    while measured < 0.1 {
+        let start = std::time::Instant::now();
+        let madds = run(iterations);
+        let seconds = start.elapsed().as_secs_f64();
+        measured += seconds;
+        if seconds > 0.0 {
+            best = best.max(madds as f64 / seconds);
+        }
+        if seconds < 0.02 {
+            iterations *= 2;
+        }
+    }
+    best
+}
+
+/// Eight independent wrapping i32 multiply-add chains (8 per iteration).
+fn peak_scalar(iterations: u64) -> u64 {
+    let mut acc = std::hint::black_box([1i32, 2, 3, 4, 5, 6, 7, 8]);
+    let (a, b) = std::hint::black_box((3i32, 5i32));
+    for _ in 0..iterations {
+        for value in acc.iter_mut() {
+            *value = value.wrapping_mul(a).wrapping_add(b);
+        }
+    }
+    std::hint::black_box(acc);
+    iterations * 8
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    //! The x86-64 kernels. Each `unsafe fn` documents what its caller must guarantee;
+    //! the safe wrappers above check it.
+
+    use super::{BestF32, BestInt, DOT_LANES, IntTile};
+    use std::arch::asm;
+    use std::arch::x86_64::*;
+
+    /// Query groups processed together (register blocking over the query side).
+    const QUERY_GROUPS: usize = 4;
+    /// Db descriptors processed together (register blocking over the db side).
+    const DB_BLOCK_VNNI: usize = 6;
+    const QUERY_GROUPS_AVX2: usize = 2;
+    const DB_BLOCK_AVX2: usize = 4;
+    const DB_BLOCK_F32: usize = 6;
+    const DB_BLOCK_F32_AVX2: usize = 4;
+
+    // ---------------------------------------------------------------- AVX-512 VNNI, integer
+
+    /// # Safety
+    /// AVX-512 F/BW/VNNI present; `query.len() >= groups * chunks * 64`,
+    /// `tile.raw_rows.len() >= tile.count * dim`, `dim == chunks * 4`, best slices
+    /// `>= groups * 16`, `tile.corrections.len() >= tile.count`, indices fit in i32.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+    pub(super) unsafe fn vnni_tile(
+        query: &[u8],
+        groups: usize,
+        chunks: usize,
+        dim: usize,
+        tile: &IntTile<'_>,
+        best: &mut BestInt<'_>,
+    ) {
+        let mut group = 0;
+        while group < groups {
+            let run = (groups - group).min(QUERY_GROUPS);
+            // SAFETY: groups `group..group + run` are within `groups` (caller's bounds).
+            unsafe {
+                match (run, tile.db_signed) {
+                    (4, false) => vnni_groups::<4, false>(query, group, chunks, dim, tile, best),
+                    (4, true) => vnni_groups::<4, true>(query, group, chunks, dim, tile, best),
+                    (_, false) => {
+                        for g in group..group + run {
+                            vnni_groups::<1, false>(query, g, chunks, dim, tile, best);
+                        }
+                    }
+                    (_, true) => {
+                        for g in group..group + run {
+                            vnni_groups::<1, true>(query, g, chunks, dim, tile, best);
+                        }
+                    }
+                }
+            }
+            group += run;
+        }
+    }
+
+    /// `Q` query groups starting at `group` against the whole tile.
+    ///
+    /// # Safety
+    /// As [`vnni_tile`], with `group + Q <= groups`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+    unsafe fn vnni_groups<const Q: usize, const SIGNED_DB: bool>(
+        query: &[u8],
+        group: usize,
+        chunks: usize,
+        dim: usize,
+        tile: &IntTile<'_>,
+        best: &mut BestInt<'_>,
+    ) {
+        let query_base: [*const u8; Q] =
+            std::array::from_fn(|g| query[(group + g) * chunks * 64..].as_ptr());
+        let mut j = 0;
+        while j + DB_BLOCK_VNNI <= tile.count {
+            // SAFETY: rows `j..j + DB_BLOCK_VNNI` are within `tile.count`; query groups in bounds.
+            unsafe {
+                vnni_block::<Q, DB_BLOCK_VNNI, SIGNED_DB>(
+                    &query_base,
+                    group,
+                    chunks,
+                    dim,
+                    j,
+                    tile,
+                    best,
+                )
+            };
+            j += DB_BLOCK_VNNI;
+        }
+        while j < tile.count {
+            // SAFETY: row `j` is within `tile.count`.
+            unsafe {
+                vnni_block::<Q, 1, SIGNED_DB>(&query_base, group, chunks, dim, j, tile, best)
+            };
+            j += 1;
+        }
+    }
+
+    /// `Q` query groups x `D` db rows starting at `j`: dot products, then best-two update.
+    ///
+    /// # Safety
+    /// As [`vnni_groups`], with `j + D <= tile.count`; `query_base[g]` points at group
+    /// `group + g`'s `chunks * 64` bytes.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+    unsafe fn vnni_block<const Q: usize, const D: usize, const SIGNED_DB: bool>(
+        query_base: &[*const u8; Q],
+        group: usize,
+        chunks: usize,
+        dim: usize,
+        j: usize,
+        tile: &IntTile<'_>,
+        best: &mut BestInt<'_>,
+    ) {
+        let rows: [*const u8; D] = std::array::from_fn(|d| tile.raw_rows[(j + d) * dim..].as_ptr());
+        let mut acc = [[_mm512_setzero_si512(); D]; Q];
+        for k in 0..chunks {
+            let mut q = [_mm512_setzero_si512(); Q];
+            for g in 0..Q {
+                // SAFETY: `k < chunks`, so the 64 bytes at `k * 64` lie in the group's data.
+                q[g] = unsafe { _mm512_loadu_si512(query_base[g].add(k * 64).cast()) };
+            }
+            for d in 0..D {
+                // SAFETY: `4 * k + 4 <= dim` (dim == 4 * chunks) and row `j + d` is in the tile.
+                let word = unsafe { rows[d].add(4 * k).cast::<i32>().read_unaligned() };
+                let b = _mm512_set1_epi32(word);
+                for g in 0..Q {
+                    acc[g][d] = if SIGNED_DB {
+                        // I8: query (x + 128) as u8, db as i8.
+                        _mm512_dpbusd_epi32(acc[g][d], q[g], b)
+                    } else {
+                        // U8: db as u8, query (x - 128) as i8.
+                        _mm512_dpbusd_epi32(acc[g][d], b, q[g])
+                    };
+                }
+            }
+        }
+        for g in 0..Q {
+            let lane0 = (group + g) * 16;
+            // SAFETY: `lane0 + 16 <= groups * 16 <= best.*.len()` (caller's bounds).
+            let (mut b1, mut b2, mut i1) = unsafe {
+                (
+                    _mm512_loadu_si512(best.best1.as_ptr().add(lane0).cast()),
+                    _mm512_loadu_si512(best.best2.as_ptr().add(lane0).cast()),
+                    _mm512_loadu_si512(best.index1.as_ptr().add(lane0).cast()),
+                )
+            };
+            for d in 0..D {
+                let c = _mm512_set1_epi32(tile.corrections[j + d]);
+                let s = _mm512_sub_epi32(_mm512_add_epi32(acc[g][d], acc[g][d]), c);
+                let better = _mm512_cmpgt_epi32_mask(s, b1);
+                b2 = _mm512_max_epi32(b2, _mm512_min_epi32(b1, s));
+                b1 = _mm512_max_epi32(b1, s);
+                let index = (tile.first_index as usize + j + d) as i32;
+                i1 = _mm512_mask_mov_epi32(i1, better, _mm512_set1_epi32(index));
+            }
+            // SAFETY: same bounds as the loads above; the slices are exclusively borrowed.
+            unsafe {
+                _mm512_storeu_si512(best.best1.as_mut_ptr().add(lane0).cast(), b1);
+                _mm512_storeu_si512(best.best2.as_mut_ptr().add(lane0).cast(), b2);
+                _mm512_storeu_si512(best.index1.as_mut_ptr().add(lane0).cast(), i1);
+            }
+        }
+    }
+
+    // ---------------------------------------------------------------- AVX2, integer
+
+    /// # Safety
+    /// AVX2 present; `query.len() >= groups * pairs * 16`,
+    /// `tile.i16_rows.len() >= tile.count * pairs * 2`, best slices `>= groups * 8`,
+    /// corrections `>= tile.count`, indices fit in i32.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn avx2_int_tile(
+        query: &[i16],
+        groups: usize,
+        pairs: usize,
+        tile: &IntTile<'_>,
+        best: &mut BestInt<'_>,
+    ) {
+        let mut group = 0;
+        while group < groups {
+            let run = (groups - group).min(QUERY_GROUPS_AVX2);
+            // SAFETY: groups `group..group + run` are within `groups`.
+            unsafe {
+                if run == QUERY_GROUPS_AVX2 {
+                    avx2_int_groups::<QUERY_GROUPS_AVX2>(query, group, pairs, tile, best);
+                } else {
+                    for g in group..group + run {
+                        avx2_int_groups::<1>(query, g, pairs, tile, best);
+                    }
+                }
+            }
+            group += run;
+        }
+    }
+
+    /// # Safety
+    /// As [`avx2_int_tile`], with `group + Q <= groups`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn avx2_int_groups<const Q: usize>(
+        query: &[i16],
+        group: usize,
+        pairs: usize,
+        tile: &IntTile<'_>,
+        best: &mut BestInt<'_>,
+    ) {
+        let query_base: [*const i16; Q] =
+            std::array::from_fn(|g| query[(group + g) * pairs * 16..].as_ptr());
+        let mut j = 0;
+        while j + DB_BLOCK_AVX2 <= tile.count {
+            // SAFETY: rows `j..j + DB_BLOCK_AVX2` are in the tile.
+            unsafe { avx2_int_block::<Q, DB_BLOCK_AVX2>(&query_base, group, pairs, j, tile, best) };
+            j += DB_BLOCK_AVX2;
+        }
+        while j < tile.count {
+            // SAFETY: row `j` is in the tile.
+            unsafe { avx2_int_block::<Q, 1>(&query_base, group, pairs, j, tile, best) };
+            j += 1;
+        }
+    }
+
+    /// # Safety
+    /// As [`avx2_int_groups`], with `j + D <= tile.count`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn avx2_int_block<const Q: usize, const D: usize>(
+        query_base: &[*const i16; Q],
+        group: usize,
+        pairs: usize,
+        j: usize,
+        tile: &IntTile<'_>,
+        best: &mut BestInt<'_>,
+    ) {
+        let rows: [*const i16; D] =
+            std::array::from_fn(|d| tile.i16_rows[(j + d) * pairs * 2..].as_ptr());
+        let mut acc = [[_mm256_setzero_si256(); D]; Q];
+        for k in 0..pairs {
+            let mut q = [_mm256_setzero_si256(); Q];
+            for g in 0..Q {
+                // SAFETY: `k < pairs`: 16 i16 at `k * 16` lie in the group's `pairs * 16`.
+                q[g] = unsafe { _mm256_loadu_si256(query_base[g].add(k * 16).cast()) };
+            }
+            for d in 0..D {
+                // SAFETY: `2 * k + 2 <= pairs * 2`: the pair lies in row `j + d`.
+                let word = unsafe { rows[d].add(2 * k).cast::<i32>().read_unaligned() };
+                let b = _mm256_set1_epi32(word);
+                for g in 0..Q {
+                    acc[g][d] = _mm256_add_epi32(acc[g][d], _mm256_madd_epi16(q[g], b));
+                }
+            }
+        }
+        for g in 0..Q {
+            let lane0 = (group + g) * 8;
+            // SAFETY: `lane0 + 8 <= groups * 8 <= best.*.len()`.
+            let (mut b1, mut b2, mut i1) = unsafe {
+                (
+                    _mm256_loadu_si256(best.best1.as_ptr().add(lane0).cast()),
+                    _mm256_loadu_si256(best.best2.as_ptr().add(lane0).cast()),
+                    _mm256_loadu_si256(best.index1.as_ptr().add(lane0).cast()),
+                )
+            };
+            for d in 0..D {
+                let c = _mm256_set1_epi32(tile.corrections[j + d]);
+                let s = _mm256_sub_epi32(_mm256_add_epi32(acc[g][d], acc[g][d]), c);
+                let better = _mm256_cmpgt_epi32(s, b1);
+                b2 = _mm256_max_epi32(b2, _mm256_min_epi32(b1, s));
+                b1 = _mm256_max_epi32(b1, s);
+                let index = (tile.first_index as usize + j + d) as i32;
+                i1 = _mm256_blendv_epi8(i1, _mm256_set1_epi32(index), better);
+            }
+            // SAFETY: same bounds as the loads; exclusive borrows.
+            unsafe {
+                _mm256_storeu_si256(best.best1.as_mut_ptr().add(lane0).cast(), b1);
+                _mm256_storeu_si256(best.best2.as_mut_ptr().add(lane0).cast(), b2);
+                _mm256_storeu_si256(best.index1.as_mut_ptr().add(lane0).cast(), i1);
+            }
+        }
+    }
+
+    // ---------------------------------------------------------------- float matching
+
+    /// # Safety
+    /// AVX-512 F present; `query.len() >= groups * dim * 16`, `rows.len() >= count * dim`,
+    /// best slices `>= groups * 16`, indices fit in i32.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn avx512_f32_tile(
+        query: &[f32],
+        groups: usize,
+        dim: usize,
+        rows: &[f32],
+        count: usize,
+        first_index: u32,
+        best: &mut BestF32<'_>,
+    ) {
+        for group in 0..groups {
+            let q = query[group * dim * 16..].as_ptr();
+            let lane0 = group * 16;
+            // SAFETY: `lane0 + 16 <= best.*.len()`.
+            let (mut b1, mut b2, mut i1) = unsafe {
+                (
+                    _mm512_loadu_ps(best.best1.as_ptr().add(lane0)),
+                    _mm512_loadu_ps(best.best2.as_ptr().add(lane0)),
+                    _mm512_loadu_si512(best.index1.as_ptr().add(lane0).cast()),
+                )
+            };
+            let mut j = 0;
+            while j < count {
+                let block = (count - j).min(DB_BLOCK_F32);
+                let mut acc = [_mm512_setzero_ps(); DB_BLOCK_F32];
+                let row: [*const f32; DB_BLOCK_F32] =
+                    std::array::from_fn(|d| rows[(j + d.min(block - 1)) * dim..].as_ptr());
+                for k in 0..dim {
+                    // SAFETY: `k < dim`: 16 f32 at `k * 16` lie in the group's `dim * 16`.
+                    let qk = unsafe { _mm512_loadu_ps(q.add(k * 16)) };
+                    for d in 0..DB_BLOCK_F32 {
+                        // SAFETY: `k < dim` and row `j + min(d, block - 1) < count`.
+                        let x = unsafe { *row[d].add(k) };
+                        let diff = _mm512_sub_ps(qk, _mm512_set1_ps(x));
+                        acc[d] = _mm512_fmadd_ps(diff, diff, acc[d]);
+                    }
+                }
+                for (d, dist) in acc.iter().enumerate().take(block) {
+                    let lt1 = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(*dist, b1);
+                    let lt2 = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(*dist, b2);
+                    b2 = _mm512_mask_mov_ps(b2, lt2, *dist);
+                    b2 = _mm512_mask_mov_ps(b2, lt1, b1);
+                    b1 = _mm512_mask_mov_ps(b1, lt1, *dist);
+                    let index = (first_index as usize + j + d) as i32;
+                    i1 = _mm512_mask_mov_epi32(i1, lt1, _mm512_set1_epi32(index));
+                }
+                j += block;
+            }
+            // SAFETY: same bounds as the loads; exclusive borrows.
+            unsafe {
+                _mm512_storeu_ps(best.best1.as_mut_ptr().add(lane0), b1);
+                _mm512_storeu_ps(best.best2.as_mut_ptr().add(lane0), b2);
+                _mm512_storeu_si512(best.index1.as_mut_ptr().add(lane0).cast(), i1);
+            }
+        }
+    }
+
+    /// # Safety
+    /// AVX2 + FMA present; `query.len() >= groups * dim * 8`, `rows.len() >= count * dim`,
+    /// best slices `>= groups * 8`, indices fit in i32.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn avx2_f32_tile(
+        query: &[f32],
+        groups: usize,
+        dim: usize,
+        rows: &[f32],
+        count: usize,
+        first_index: u32,
+        best: &mut BestF32<'_>,
+    ) {
+        for group in 0..groups {
+            let q = query[group * dim * 8..].as_ptr();
+            let lane0 = group * 8;
+            // SAFETY: `lane0 + 8 <= best.*.len()`.
+            let (mut b1, mut b2, mut i1) = unsafe {
+                (
+                    _mm256_loadu_ps(best.best1.as_ptr().add(lane0)),
+                    _mm256_loadu_ps(best.best2.as_ptr().add(lane0)),
+                    _mm256_loadu_si256(best.index1.as_ptr().add(lane0).cast()),
+                )
+            };
+            let mut j = 0;
+            while j < count {
+                let block = (count - j).min(DB_BLOCK_F32_AVX2);
+                let mut acc = [_mm256_setzero_ps(); DB_BLOCK_F32_AVX2];
+                let row: [*const f32; DB_BLOCK_F32_AVX2] =
+                    std::array::from_fn(|d| rows[(j + d.min(block - 1)) * dim..].as_ptr());
+                for k in 0..dim {
+                    // SAFETY: `k < dim`: 8 f32 at `k * 8` lie in the group's `dim * 8`.
+                    let qk = unsafe { _mm256_loadu_ps(q.add(k * 8)) };
+                    for d in 0..DB_BLOCK_F32_AVX2 {
+                        // SAFETY: `k < dim` and row `j + min(d, block - 1) < count`.
+                        let x = unsafe { *row[d].add(k) };
+                        let diff = _mm256_sub_ps(qk, _mm256_set1_ps(x));
+                        acc[d] = _mm256_fmadd_ps(diff, diff, acc[d]);
+                    }
+                }
+                for (d, dist) in acc.iter().enumerate().take(block) {
+                    let lt1 = _mm256_cmp_ps::<_CMP_LT_OQ>(*dist, b1);
+                    let lt2 = _mm256_cmp_ps::<_CMP_LT_OQ>(*dist, b2);
+                    b2 = _mm256_blendv_ps(b2, *dist, lt2);
+                    b2 = _mm256_blendv_ps(b2, b1, lt1);
+                    b1 = _mm256_blendv_ps(b1, *dist, lt1);
+                    let index = (first_index as usize + j + d) as i32;
+                    i1 = _mm256_blendv_epi8(i1, _mm256_set1_epi32(index), _mm256_castps_si256(lt1));
+                }
+                j += block;
+            }
+            // SAFETY: same bounds as the loads; exclusive borrows.
+            unsafe {
+                _mm256_storeu_ps(best.best1.as_mut_ptr().add(lane0), b1);
+                _mm256_storeu_ps(best.best2.as_mut_ptr().add(lane0), b2);
+                _mm256_storeu_si256(best.index1.as_mut_ptr().add(lane0).cast(), i1);
+            }
+        }
+    }
+
+    // ---------------------------------------------------------------- retrieval dot products
+
+    /// # Safety
+    /// AVX-512 F present; `query.len() >= dim`, `rows.len() >= out.len() * dim`.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn avx512_dot_rows(
+        query: &[f32],
+        rows: &[zerocopy::little_endian::F32],
+        dim: usize,
+        out: &mut [f32],
+    ) {
+        let full = dim / DOT_LANES;
+        let tail = dim % DOT_LANES;
+        let tail_mask: __mmask16 = ((1u32 << tail) - 1) as __mmask16;
+        let q = query.as_ptr();
+        for (i, score) in out.iter_mut().enumerate() {
+            // `F32` is a transparent 4-byte little-endian float: on x86-64 its bytes are
+            // the native f32.
+            let r = rows[i * dim..].as_ptr().cast::<f32>();
+            let mut acc = _mm512_setzero_ps();
+            for c in 0..full {
+                // SAFETY: `c * 16 + 16 <= dim`: in the query and in row `i`.
+                let (a, b) = unsafe {
+                    (
+                        _mm512_loadu_ps(r.add(c * 16)),
+                        _mm512_loadu_ps(q.add(c * 16)),
+                    )
+                };
+                acc = _mm512_fmadd_ps(a, b, acc);
+            }
+            if tail != 0 {
+                // SAFETY: masked-off lanes are not read (no fault); the unmasked ones are
+                // `full * 16 + l < dim`.
+                let (a, b) = unsafe {
+                    (
+                        _mm512_maskz_loadu_ps(tail_mask, r.add(full * 16)),
+                        _mm512_maskz_loadu_ps(tail_mask, q.add(full * 16)),
+                    )
+                };
+                acc = _mm512_fmadd_ps(a, b, acc);
+            }
+            let half = _mm256_add_ps(
+                _mm512_castps512_ps256(acc),
+                _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(acc))),
+            );
+            *score = reduce8(half);
+        }
+    }
+
+    /// Lanes `l + (l + 4)`, then `l + (l + 2)`, then `0 + 1`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn reduce8(v: __m256) -> f32 {
+        let four = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+        let two = _mm_add_ps(four, _mm_movehl_ps(four, four));
+        let one = _mm_add_ss(two, _mm_shuffle_ps::<0b01>(two, two));
+        _mm_cvtss_f32(one)
+    }
+
+    /// # Safety
+    /// AVX2 + FMA present; `query.len() >= dim`, `rows.len() >= out.len() * dim`.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn avx2_dot_rows(
+        query: &[f32],
+        rows: &[zerocopy::little_endian::F32],
+        dim: usize,
+        out: &mut [f32],
+    ) {
+        let full = dim / DOT_LANES;
+        let tail = dim % DOT_LANES;
+        let mask_lo = tail_mask256(tail.min(8));
+        let mask_hi = tail_mask256(tail.saturating_sub(8));
+        let q = query.as_ptr();
+        for (i, score) in out.iter_mut().enumerate() {
+            let r = rows[i * dim..].as_ptr().cast::<f32>();
+            let mut lo = _mm256_setzero_ps();
+            let mut hi = _mm256_setzero_ps();
+            for c in 0..full {
+                // SAFETY: `c * 16 + 16 <= dim`: in the query and in row `i`.
+                unsafe {
+                    lo = _mm256_fmadd_ps(
+                        _mm256_loadu_ps(r.add(c * 16)),
+                        _mm256_loadu_ps(q.add(c * 16)),
+                        lo,
+                    );
+                    hi = _mm256_fmadd_ps(
+                        _mm256_loadu_ps(r.add(c * 16 + 8)),
+                        _mm256_loadu_ps(q.add(c * 16 + 8)),
+                        hi,
+                    );
+                }
+            }
+            if tail != 0 {
+                let base = full * 16;
+                // SAFETY: masked loads read only lanes `< tail`, i.e. indices `< dim`;
+                // masked-off lanes do not fault.
+                unsafe {
+                    lo = _mm256_fmadd_ps(
+                        _mm256_maskload_ps(r.add(base), mask_lo),
+                        _mm256_maskload_ps(q.add(base), mask_lo),
+                        lo,
+                    );
+                    if tail > 8 {
+                        hi = _mm256_fmadd_ps(
+                            _mm256_maskload_ps(r.add(base + 8), mask_hi),
+                            _mm256_maskload_ps(q.add(base + 8), mask_hi),
+                            hi,
+                        );
+                    } else {
+                        // The canonical order still does `fma(0, 0, acc)` in lanes 8..16.
+                        hi = _mm256_fmadd_ps(_mm256_setzero_ps(), _mm256_setzero_ps(), hi);
+                    }
+                }
+            }
+            *score = reduce8(_mm256_add_ps(lo, hi));
+        }
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn tail_mask256(lanes: usize) -> __m256i {
+        let lane_ids = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        _mm256_cmpgt_epi32(_mm256_set1_epi32(lanes as i32), lane_ids)
+    }
+
+    // ---------------------------------------------------------------- peak micro-kernels
+
+    /// `iterations` x 16 independent `vpdpbusd zmm` (64 multiply-adds each), registers only.
+    ///
+    /// # Safety
+    /// AVX-512 F + VNNI present.
+    #[target_feature(enable = "avx512f,avx512vnni")]
+    pub(super) unsafe fn peak_vpdpbusd(iterations: u64) -> u64 {
+        // SAFETY: register-only loop (no memory, no stack); the CPU has AVX-512 VNNI.
+        unsafe {
+            asm!(
+                "vpxord zmm0, zmm0, zmm0", "vpxord zmm1, zmm1, zmm1", "vpxord zmm2, zmm2, zmm2", "vpxord zmm3, zmm3, zmm3", "vpxord zmm4, zmm4, zmm4", "vpxord zmm5, zmm5, zmm5", "vpxord zmm6, zmm6, zmm6", "vpxord zmm7, zmm7, zmm7", "vpxord zmm8, zmm8, zmm8", "vpxord zmm9, zmm9, zmm9", "vpxord zmm10, zmm10, zmm10", "vpxord zmm11, zmm11, zmm11", "vpxord zmm12, zmm12, zmm12", "vpxord zmm13, zmm13, zmm13", "vpxord zmm14, zmm14, zmm14", "vpxord zmm15, zmm15, zmm15",
+                "vpternlogd zmm16, zmm16, zmm16, 0xff", "vpternlogd zmm17, zmm17, zmm17, 0xff",
+                "2:",
+                "vpdpbusd zmm0, zmm16, zmm17", "vpdpbusd zmm1, zmm16, zmm17",
+                "vpdpbusd zmm2, zmm16, zmm17", "vpdpbusd zmm3, zmm16, zmm17",
+                "vpdpbusd zmm4, zmm16, zmm17", "vpdpbusd zmm5, zmm16, zmm17",
+                "vpdpbusd zmm6, zmm16, zmm17", "vpdpbusd zmm7, zmm16, zmm17",
+                "vpdpbusd zmm8, zmm16, zmm17", "vpdpbusd zmm9, zmm16, zmm17",
+                "vpdpbusd zmm10, zmm16, zmm17", "vpdpbusd zmm11, zmm16, zmm17",
+                "vpdpbusd zmm12, zmm16, zmm17", "vpdpbusd zmm13, zmm16, zmm17",
+                "vpdpbusd zmm14, zmm16, zmm17", "vpdpbusd zmm15, zmm16, zmm17",
+                "dec {n}",
+                "jnz 2b",
+                n = inout(reg) iterations.max(1) => _,
+                out("zmm0") _, out("zmm1") _, out("zmm2") _, out("zmm3") _,
+                out("zmm4") _, out("zmm5") _, out("zmm6") _, out("zmm7") _,
+                out("zmm8") _, out("zmm9") _, out("zmm10") _, out("zmm11") _,
+                out("zmm12") _, out("zmm13") _, out("zmm14") _, out("zmm15") _,
+                out("zmm16") _, out("zmm17") _,
+                options(nomem, nostack),
+            );
+        }
+        iterations.max(1) * 16 * 64
+    }
+
+    /// `iterations` x 8 independent `vpmaddwd ymm` + `vpaddd ymm` (16 multiply-adds per
+    /// pair), registers only.
+    ///
+    /// # Safety
+    /// AVX2 present.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn peak_vpmaddwd(iterations: u64) -> u64 {
+        // SAFETY: register-only loop (no memory, no stack); the CPU has AVX2.
+        unsafe {
+            asm!(
+                "vpcmpeqd ymm14, ymm14, ymm14", "vpcmpeqd ymm15, ymm15, ymm15",
+                "2:",
+                "vpmaddwd ymm8, ymm14, ymm15", "vpaddd ymm0, ymm0, ymm8",
+                "vpmaddwd ymm9, ymm14, ymm15", "vpaddd ymm1, ymm1, ymm9",
+                "vpmaddwd ymm10, ymm14, ymm15", "vpaddd ymm2, ymm2, ymm10",
+                "vpmaddwd ymm11, ymm14, ymm15", "vpaddd ymm3, ymm3, ymm11",
+                "vpmaddwd ymm12, ymm14, ymm15", "vpaddd ymm4, ymm4, ymm12",
+                "vpmaddwd ymm13, ymm14, ymm15", "vpaddd ymm5, ymm5, ymm13",
+                "vpmaddwd ymm8, ymm14, ymm15", "vpaddd ymm6, ymm6, ymm8",
+                "vpmaddwd ymm9, ymm14, ymm15", "vpaddd ymm7, ymm7, ymm9",
+                "dec {n}",
+                "jnz 2b",
+                n = inout(reg) iterations.max(1) => _,
+                out("ymm0") _, out("ymm1") _, out("ymm2") _, out("ymm3") _,
+                out("ymm4") _, out("ymm5") _, out("ymm6") _, out("ymm7") _,
+                out("ymm8") _, out("ymm9") _, out("ymm10") _, out("ymm11") _,
+                out("ymm12") _, out("ymm13") _, out("ymm14") _, out("ymm15") _,
+                options(nomem, nostack),
+            );
+        }
+        iterations.max(1) * 8 * 16
+    }
+
+    /// `iterations` x 16 independent `vfmadd231ps zmm` (16 multiply-adds each).
+    ///
+    /// # Safety
+    /// AVX-512 F present.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn peak_fma512(iterations: u64) -> u64 {
+        // SAFETY: register-only loop (no memory, no stack); the CPU has AVX-512 F.
+        unsafe {
+            asm!(
+                "vpxord zmm0, zmm0, zmm0", "vpxord zmm1, zmm1, zmm1", "vpxord zmm2, zmm2, zmm2", "vpxord zmm3, zmm3, zmm3", "vpxord zmm4, zmm4, zmm4", "vpxord zmm5, zmm5, zmm5", "vpxord zmm6, zmm6, zmm6", "vpxord zmm7, zmm7, zmm7", "vpxord zmm8, zmm8, zmm8", "vpxord zmm9, zmm9, zmm9", "vpxord zmm10, zmm10, zmm10", "vpxord zmm11, zmm11, zmm11", "vpxord zmm12, zmm12, zmm12", "vpxord zmm13, zmm13, zmm13", "vpxord zmm14, zmm14, zmm14", "vpxord zmm15, zmm15, zmm15",
+                "vpxord zmm16, zmm16, zmm16",
+                "vpxord zmm17, zmm17, zmm17",
+                "2:",
+                "vfmadd231ps zmm0, zmm16, zmm17", "vfmadd231ps zmm1, zmm16, zmm17",
+                "vfmadd231ps zmm2, zmm16, zmm17", "vfmadd231ps zmm3, zmm16, zmm17",
+                "vfmadd231ps zmm4, zmm16, zmm17", "vfmadd231ps zmm5, zmm16, zmm17",
+                "vfmadd231ps zmm6, zmm16, zmm17", "vfmadd231ps zmm7, zmm16, zmm17",
+                "vfmadd231ps zmm8, zmm16, zmm17", "vfmadd231ps zmm9, zmm16, zmm17",
+                "vfmadd231ps zmm10, zmm16, zmm17", "vfmadd231ps zmm11, zmm16, zmm17",
+                "vfmadd231ps zmm12, zmm16, zmm17", "vfmadd231ps zmm13, zmm16, zmm17",
+                "vfmadd231ps zmm14, zmm16, zmm17", "vfmadd231ps zmm15, zmm16, zmm17",
+                "dec {n}",
+                "jnz 2b",
+                n = inout(reg) iterations.max(1) => _,
+                out("zmm0") _, out("zmm1") _, out("zmm2") _, out("zmm3") _,
+                out("zmm4") _, out("zmm5") _, out("zmm6") _, out("zmm7") _,
+                out("zmm8") _, out("zmm9") _, out("zmm10") _, out("zmm11") _,
+                out("zmm12") _, out("zmm13") _, out("zmm14") _, out("zmm15") _,
+                out("zmm16") _, out("zmm17") _,
+                options(nomem, nostack),
+            );
+        }
+        iterations.max(1) * 16 * 16
+    }
+
+    /// `iterations` x 10 independent `vfmadd231ps ymm` (8 multiply-adds each).
+    ///
+    /// # Safety
+    /// AVX2 + FMA present.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn peak_fma256(iterations: u64) -> u64 {
+        // SAFETY: register-only loop (no memory, no stack); the CPU has FMA.
+        unsafe {
+            asm!(
+                "vxorps ymm14, ymm14, ymm14", "vxorps ymm15, ymm15, ymm15",
+                "vxorps ymm0, ymm0, ymm0", "vxorps ymm1, ymm1, ymm1", "vxorps ymm2, ymm2, ymm2", "vxorps ymm3, ymm3, ymm3", "vxorps ymm4, ymm4, ymm4", "vxorps ymm5, ymm5, ymm5", "vxorps ymm6, ymm6, ymm6", "vxorps ymm7, ymm7, ymm7", "vxorps ymm8, ymm8, ymm8", "vxorps ymm9, ymm9, ymm9",
+                "2:",
+                "vfmadd231ps ymm0, ymm14, ymm15", "vfmadd231ps ymm1, ymm14, ymm15",
+                "vfmadd231ps ymm2, ymm14, ymm15", "vfmadd231ps ymm3, ymm14, ymm15",
+                "vfmadd231ps ymm4, ymm14, ymm15", "vfmadd231ps ymm5, ymm14, ymm15",
+                "vfmadd231ps ymm6, ymm14, ymm15", "vfmadd231ps ymm7, ymm14, ymm15",
+                "vfmadd231ps ymm8, ymm14, ymm15", "vfmadd231ps ymm9, ymm14, ymm15",
+                "dec {n}",
+                "jnz 2b",
+                n = inout(reg) iterations.max(1) => _,
+                out("ymm0") _, out("ymm1") _, out("ymm2") _, out("ymm3") _,
+                out("ymm4") _, out("ymm5") _, out("ymm6") _, out("ymm7") _,
+                out("ymm8") _, out("ymm9") _, out("ymm14") _, out("ymm15") _,
+                options(nomem, nostack),
+            );
+        }
+        iterations.max(1) * 10 * 8
+    }
+}
