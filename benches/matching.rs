@@ -1,0 +1,128 @@
+//! Matcher throughput: one query of 2048 SIFT-like (u8, 128-d) features against one db
+//! image of 1000 features and against 30 such images, per kernel; also I8 and F16.
+//!
+//! `Throughput::Elements(n_query * n_db * dim)`: criterion's "elements/s" are
+//! multiply-adds per second. After the criterion runs, a summary line per kernel compares
+//! the matcher's own best time with `peak_madd_rate` measured in the same process.
+//!
+//! Run: `cargo bench --bench matching -- --warm-up-time 1 --measurement-time 3`
+
+use criterion::{BenchmarkId, Criterion, Throughput};
+use semloc::matching::{
+    DescriptorKind, Kernel, Matcher, RatioMatch, peak_fma_rate, peak_madd_rate,
+};
+use semloc::rng::SplitMix64;
+use std::hint::black_box;
+use std::time::Instant;
+
+const N_QUERY: usize = 2048;
+const N_DB: usize = 1000;
+const DIM: usize = 128;
+
+fn descriptors(rng: &mut SplitMix64, kind: DescriptorKind, n: usize) -> Vec<u8> {
+    (0..n * DIM)
+        .flat_map(|_| match kind {
+            // SIFT-like: small values dominate.
+            DescriptorKind::U8 => vec![(rng.below(64) * rng.below(5)).min(255) as u8],
+            DescriptorKind::I8 => vec![rng.below(256) as u8],
+            DescriptorKind::F16 => (0x2c00 + rng.below(0x1000) as u16).to_le_bytes().to_vec(),
+        })
+        .collect()
+}
+
+struct Setup {
+    kind: DescriptorKind,
+    query: Vec<u8>,
+    images: Vec<Vec<u8>>,
+}
+
+fn setup(kind: DescriptorKind, n_images: usize) -> Setup {
+    let mut rng = SplitMix64::new(42);
+    let query = descriptors(&mut rng, kind, N_QUERY);
+    let images = (0..n_images)
+        .map(|_| descriptors(&mut rng, kind, N_DB))
+        .collect();
+    Setup {
+        kind,
+        query,
+        images,
+    }
+}
+
+fn match_all(matcher: &mut Matcher, setup: &Setup, out: &mut [RatioMatch]) -> usize {
+    let mut written = 0;
+    for image in &setup.images {
+        written += matcher.match_image(image, N_DB, 0.9, out).unwrap().written;
+    }
+    written
+}
+
+fn main() {
+    let mut criterion = Criterion::default().configure_from_args();
+    let kernels: Vec<Kernel> = Kernel::available().collect();
+    let mut summary = Vec::new();
+    let cases = [
+        (DescriptorKind::U8, 1),
+        (DescriptorKind::U8, 30),
+        (DescriptorKind::I8, 1),
+        (DescriptorKind::F16, 1),
+    ];
+    for (kind, n_images) in cases {
+        let setup = setup(kind, n_images);
+        let madds = (N_QUERY * N_DB * DIM * n_images) as u64;
+        let mut group = criterion.benchmark_group(format!("match_{kind:?}_2048x{n_images}x1000"));
+        group.throughput(Throughput::Elements(madds));
+        group.sample_size(10);
+        for &kernel in &kernels {
+            if kernel == Kernel::Scalar && n_images > 1 {
+                continue; // seconds per iteration; the 1-image case shows its rate
+            }
+            let mut matcher = Matcher::new(N_QUERY, DIM, kind, kernel);
+            matcher.set_query(&setup.query, N_QUERY).unwrap();
+            let mut out = vec![RatioMatch::default(); N_QUERY];
+            group.bench_function(BenchmarkId::from_parameter(kernel.name()), |b| {
+                b.iter(|| black_box(match_all(&mut matcher, &setup, &mut out)))
+            });
+            // Our own best-of-N for the summary.
+            let mut best = f64::INFINITY;
+            for _ in 0..5 {
+                let start = Instant::now();
+                black_box(match_all(&mut matcher, &setup, &mut out));
+                best = best.min(start.elapsed().as_secs_f64());
+            }
+            summary.push((kind, n_images, kernel, madds as f64 / best, best));
+        }
+        group.finish();
+    }
+    criterion.final_summary();
+    println!("\nmatcher vs. peak multiply-add rate of the same instruction (one core):");
+    for &kernel in &kernels {
+        let int_peak = peak_madd_rate(kernel);
+        let fma_peak = peak_fma_rate(kernel);
+        println!(
+            "  {:<10} peak {:>7.1} G int madd/s ({}), {:>7.1} G f32 FMA/s",
+            kernel.name(),
+            int_peak / 1e9,
+            match kernel {
+                Kernel::Avx512Vnni => "vpdpbusd zmm",
+                Kernel::Avx2 => "vpmaddwd+vpaddd ymm",
+                Kernel::Scalar => "scalar i32, nominal",
+            },
+            fma_peak / 1e9
+        );
+        for &(kind, n_images, k, rate, seconds) in summary.iter().filter(|s| s.2 == kernel) {
+            let peak = if kind == DescriptorKind::F16 {
+                fma_peak
+            } else {
+                int_peak
+            };
+            let _ = k;
+            println!(
+                "    {kind:?} 2048 x {n_images:>2} x 1000: {:>8.3} ms, {:>7.1} G madd/s = {:>5.1}% of peak",
+                seconds * 1e3,
+                rate / 1e9,
+                100.0 * rate / peak
+            );
+        }
+    }
+}
