@@ -207,46 +207,9 @@ impl SectionEntry {
     }
 }
 
-/// How local descriptors are stored (`MapMeta::descriptor_kind`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u32)]
-pub enum DescriptorKind {
-    /// One `u8` per dimension (SIFT-style).
-    U8 = 0,
-    /// IEEE half floats stored as little-endian `u16` bits.
-    F16 = 1,
-    /// `i8` values; the float is `value * descriptor_scale`.
-    I8 = 2,
-}
-
-impl DescriptorKind {
-    /// The kind for a stored code.
-    pub fn from_code(code: u32) -> Option<Self> {
-        match code {
-            0 => Some(Self::U8),
-            1 => Some(Self::F16),
-            2 => Some(Self::I8),
-            _ => None,
-        }
-    }
-
-    /// Bytes per descriptor dimension.
-    pub fn elem_size(self) -> usize {
-        match self {
-            Self::U8 | Self::I8 => 1,
-            Self::F16 => 2,
-        }
-    }
-
-    /// Short name (`"u8"`, `"f16"`, `"i8"`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::U8 => "u8",
-            Self::F16 => "f16",
-            Self::I8 => "i8",
-        }
-    }
-}
+/// How local descriptors are stored (`MapMeta::descriptor_kind`): the matcher's own
+/// enum, whose codes are the on-disk codes.
+pub use crate::matching::DescriptorKind;
 
 /// The META section: one record describing the whole map.
 ///
@@ -473,7 +436,8 @@ pub struct PointRecord {
     pub d_min: F32,
     /// Largest distance at which the point was observed, map units.
     pub d_max: F32,
-    /// Half-angle of the viewing cone around `view_dir`, radians.
+    /// Eq. (1) angle: between the two extreme viewing directions, radians (floored at
+    /// `MapMeta::theta_floor_rad`); the point is visible when `angle(C - X, view_dir) < theta`.
     pub theta: F32,
     /// Cityscapes trainId, [`NO_LABEL`] (255) for none.
     pub label: u8,

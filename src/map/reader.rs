@@ -268,7 +268,7 @@ impl<D: AsRef<[u8]>> Map<D> {
         let descriptor_kind = check::check_counts(&meta, &counts)?;
         let descriptors =
             find(SectionKind::DESCRIPTORS).ok_or(MapError::MissingSection { kind: SectionKind::DESCRIPTORS })?;
-        let elem = descriptor_kind.elem_size();
+        let elem = descriptor_kind.element_size();
         if usize::try_from(descriptors.entry.elem_size.get()).ok() != Some(elem) {
             return Err(MapError::SectionSize {
                 kind: SectionKind::DESCRIPTORS,

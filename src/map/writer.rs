@@ -152,7 +152,7 @@ pub fn write_map<W: Write>(writer: W, contents: &MapContents<'_>) -> Result<Writ
     }
     let descriptor_kind =
         meta.descriptor_kind().ok_or(MapError::InvalidContents { what: "unknown descriptor_kind" })?;
-    let elem = descriptor_kind.elem_size();
+    let elem = descriptor_kind.element_size();
     if !contents.descriptors.len().is_multiple_of(elem) {
         return Err(MapError::InvalidContents { what: "descriptor bytes are not a whole number of scalars" });
     }

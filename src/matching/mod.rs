@@ -44,7 +44,7 @@ pub use crate::sys::simd::{Kernel, peak_fma_rate, peak_madd_rate};
 
 /// How a descriptor's elements are stored (the code is the map's on-disk code).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
+#[repr(u32)]
 pub enum DescriptorKind {
     /// Unsigned bytes 0..=255 (SIFT as COLMAP stores it).
     U8 = 0,
@@ -56,7 +56,7 @@ pub enum DescriptorKind {
 
 impl DescriptorKind {
     /// The kind with map code `code`, if any.
-    pub fn from_code(code: u8) -> Option<Self> {
+    pub fn from_code(code: u32) -> Option<Self> {
         match code {
             0 => Some(Self::U8),
             1 => Some(Self::F16),
@@ -66,8 +66,17 @@ impl DescriptorKind {
     }
 
     /// The map code.
-    pub fn code(self) -> u8 {
-        self as u8
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// Short name (`"u8"`, `"f16"`, `"i8"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::U8 => "u8",
+            Self::F16 => "f16",
+            Self::I8 => "i8",
+        }
     }
 
     /// Bytes per element.
