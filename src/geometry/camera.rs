@@ -120,7 +120,14 @@ pub enum CameraError {
     UnknownModelId(i64),
     /// The parameter count does not match the model.
     #[error("camera model {model} takes {expected} parameters, got {got}")]
-    ParamCount { model: &'static str, expected: usize, got: usize },
+    ParamCount {
+        /// The model's COLMAP name.
+        model: &'static str,
+        /// Parameters the model takes.
+        expected: usize,
+        /// Parameters given.
+        got: usize,
+    },
     /// A parameter or the image size is not usable (non-finite, non-positive focal, zero size).
     #[error("invalid camera: {0}")]
     Invalid(&'static str),
@@ -202,32 +209,283 @@ impl Camera {
         }
     }
 
-    /// Projects a point in the camera frame to pixel coordinates. `None` when the point is
-    /// not in front of the camera or the result is not finite.
-    ///
-    /// NOTE: distortion is applied by the geometry core; this skeleton handles the
-    /// pinhole part only.
-    pub fn project(&self, p_cam: glam::DVec3) -> Option<glam::DVec2> {
-        if !(p_cam.z > 0.0) {
-            return None;
-        }
-        let [fx, fy] = self.focal_xy();
-        let [cx, cy] = self.principal_point();
-        let px = glam::DVec2::new(fx * p_cam.x / p_cam.z + cx, fy * p_cam.y / p_cam.z + cy);
-        px.is_finite().then_some(px)
+    /// Whether the model is one of COLMAP's fisheye models, whose distortion acts on the
+    /// angle `theta = atan(r)` off the optical axis rather than on `r = |(x/z, y/z)|`.
+    pub fn is_fisheye(&self) -> bool {
+        matches!(
+            self.model,
+            CameraModelId::SimpleRadialFisheye
+                | CameraModelId::RadialFisheye
+                | CameraModelId::OpenCvFisheye
+        )
     }
 
-    /// Unprojects a pixel to a unit bearing vector in the camera frame. `None` when the
-    /// pixel is not finite or undistortion does not converge.
-    ///
-    /// NOTE: undistortion is added by the geometry core; this skeleton handles the
-    /// pinhole part only.
-    pub fn unproject(&self, pixel: glam::DVec2) -> Option<glam::DVec3> {
+    /// Projects a point in the camera frame (`x_cam = R * X + t`, +Z forward) to pixel
+    /// coordinates, applying the model's distortion exactly as COLMAP's `ImgFromCam`.
+    /// `None` when the point is not in front of the camera (`z < f64::EPSILON`, COLMAP's
+    /// test), not finite, or the result is not finite.
+    pub fn project(&self, p_cam: glam::DVec3) -> Option<glam::DVec2> {
+        if !(p_cam.z >= f64::EPSILON) || !p_cam.is_finite() {
+            return None;
+        }
+        self.pixel_from_normalized(glam::DVec2::new(p_cam.x / p_cam.z, p_cam.y / p_cam.z))
+    }
+
+    /// Maps undistorted normalized image coordinates `(x/z, y/z)` to a pixel (distortion,
+    /// then focal lengths and principal point). `None` if the result is not finite.
+    pub fn pixel_from_normalized(&self, normalized: glam::DVec2) -> Option<glam::DVec2> {
+        if !normalized.is_finite() {
+            return None;
+        }
+        let (mut u, mut v) = (normalized.x, normalized.y);
+        if self.is_fisheye() {
+            // COLMAP's FisheyeFromNormal: scale the normalized point to length theta.
+            let r = (u * u + v * v).sqrt();
+            if r > f64::EPSILON {
+                let scale = r.atan() / r;
+                u *= scale;
+                v *= scale;
+            }
+        }
+        let (du, dv) = distortion(self.model, self.extra_params(), u, v);
+        let [fx, fy] = self.focal_xy();
+        let [cx, cy] = self.principal_point();
+        let pixel = glam::DVec2::new(fx * (u + du) + cx, fy * (v + dv) + cy);
+        pixel.is_finite().then_some(pixel)
+    }
+
+    /// Maps a pixel to undistorted normalized image coordinates `(x/z, y/z)`, inverting the
+    /// distortion with COLMAP's iterative undistortion (Newton steps with a trust region).
+    /// `None` when the pixel is not finite, the iteration does not converge, or (fisheye
+    /// models) the pixel lies at or beyond 90 degrees off-axis, where `x/z` does not exist.
+    pub fn normalized_from_pixel(&self, pixel: glam::DVec2) -> Option<glam::DVec2> {
         if !pixel.is_finite() {
             return None;
         }
         let [fx, fy] = self.focal_xy();
         let [cx, cy] = self.principal_point();
-        Some(glam::DVec3::new((pixel.x - cx) / fx, (pixel.y - cy) / fy, 1.0).normalize())
+        let lifted = glam::DVec2::new((pixel.x - cx) / fx, (pixel.y - cy) / fy);
+        let undistorted = match self.model {
+            CameraModelId::SimplePinhole | CameraModelId::Pinhole => lifted,
+            _ => iterative_undistortion(self.model, self.extra_params(), lifted)?,
+        };
+        let normalized = if self.is_fisheye() {
+            // COLMAP's NormalFromFisheye: the point's length is theta; x/z = tan(theta).
+            // COLMAP leaves the point unscaled when theta * cos(theta) <= eps (theta at or
+            // past 90 degrees), which is not a valid x/z; semloc refuses such pixels instead.
+            let theta = undistorted.length();
+            let theta_cos_theta = theta * theta.cos();
+            if theta_cos_theta > f64::EPSILON {
+                undistorted * (theta.sin() / theta_cos_theta)
+            } else if theta <= f64::EPSILON {
+                undistorted
+            } else {
+                return None;
+            }
+        } else {
+            undistorted
+        };
+        normalized.is_finite().then_some(normalized)
     }
+
+    /// Unprojects a pixel to a unit bearing vector in the camera frame (+Z forward).
+    /// `None` when the pixel is not finite or undistortion does not converge (see
+    /// [`Camera::normalized_from_pixel`]).
+    pub fn unproject(&self, pixel: glam::DVec2) -> Option<glam::DVec3> {
+        let n = self.normalized_from_pixel(pixel)?;
+        let bearing = glam::DVec3::new(n.x, n.y, 1.0).normalize();
+        bearing.is_finite().then_some(bearing)
+    }
+
+    /// The distortion parameters (COLMAP's "extra params"), in COLMAP order.
+    fn extra_params(&self) -> &[f64] {
+        let start = match self.model {
+            CameraModelId::SimplePinhole
+            | CameraModelId::SimpleRadial
+            | CameraModelId::Radial
+            | CameraModelId::SimpleRadialFisheye
+            | CameraModelId::RadialFisheye => 3,
+            _ => 4,
+        };
+        &self.params[start..self.model.num_params().max(start)]
+    }
+}
+
+/// The scalar operations the distortion functions need, so the same code evaluates values
+/// (`f64`) and their derivatives (`Dual2`, forward-mode automatic differentiation, in the
+/// role ceres' `Jet` plays in COLMAP's undistortion).
+trait Scalar:
+    Copy
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+{
+    fn constant(value: f64) -> Self;
+}
+
+impl Scalar for f64 {
+    #[inline]
+    fn constant(value: f64) -> Self {
+        value
+    }
+}
+
+/// A value with its gradient with respect to two variables.
+#[derive(Clone, Copy, Debug)]
+struct Dual2 {
+    value: f64,
+    grad: [f64; 2],
+}
+
+impl Dual2 {
+    fn variable(value: f64, index: usize) -> Self {
+        let mut grad = [0.0; 2];
+        grad[index] = 1.0;
+        Self { value, grad }
+    }
+}
+
+impl Scalar for Dual2 {
+    #[inline]
+    fn constant(value: f64) -> Self {
+        Self { value, grad: [0.0; 2] }
+    }
+}
+
+impl std::ops::Add for Dual2 {
+    type Output = Self;
+    #[inline]
+    fn add(self, o: Self) -> Self {
+        Self { value: self.value + o.value, grad: [self.grad[0] + o.grad[0], self.grad[1] + o.grad[1]] }
+    }
+}
+
+impl std::ops::Sub for Dual2 {
+    type Output = Self;
+    #[inline]
+    fn sub(self, o: Self) -> Self {
+        Self { value: self.value - o.value, grad: [self.grad[0] - o.grad[0], self.grad[1] - o.grad[1]] }
+    }
+}
+
+impl std::ops::Mul for Dual2 {
+    type Output = Self;
+    #[inline]
+    fn mul(self, o: Self) -> Self {
+        Self {
+            value: self.value * o.value,
+            grad: [
+                self.grad[0] * o.value + self.value * o.grad[0],
+                self.grad[1] * o.value + self.value * o.grad[1],
+            ],
+        }
+    }
+}
+
+impl std::ops::Div for Dual2 {
+    type Output = Self;
+    #[inline]
+    fn div(self, o: Self) -> Self {
+        let inv = 1.0 / o.value;
+        let value = self.value * inv;
+        Self {
+            value,
+            grad: [(self.grad[0] - value * o.grad[0]) * inv, (self.grad[1] - value * o.grad[1]) * inv],
+        }
+    }
+}
+
+/// COLMAP's `Distortion(extra_params, u, v) -> (du, dv)`: the offset added to the
+/// undistorted point (in the normalized plane, or in COLMAP's theta-scaled "fisheye" plane
+/// for the fisheye models). Parameter order as in `colmap/sensor/models.h`.
+fn distortion<T: Scalar>(model: CameraModelId, extra: &[f64], u: T, v: T) -> (T, T) {
+    let k = |i: usize| T::constant(extra.get(i).copied().unwrap_or(0.0));
+    let two = T::constant(2.0);
+    let one = T::constant(1.0);
+    let zero = T::constant(0.0);
+    let u2 = u * u;
+    let v2 = v * v;
+    let uv = u * v;
+    let r2 = u2 + v2;
+    match model {
+        CameraModelId::SimplePinhole | CameraModelId::Pinhole => (zero, zero),
+        // k: radial = k r^2 (SIMPLE_RADIAL on r, SIMPLE_RADIAL_FISHEYE on theta).
+        CameraModelId::SimpleRadial | CameraModelId::SimpleRadialFisheye => {
+            let radial = k(0) * r2;
+            (u * radial, v * radial)
+        }
+        // k1, k2: radial = k1 r^2 + k2 r^4.
+        CameraModelId::Radial | CameraModelId::RadialFisheye => {
+            let radial = k(0) * r2 + k(1) * r2 * r2;
+            (u * radial, v * radial)
+        }
+        // k1, k2, p1, p2: radial plus tangential.
+        CameraModelId::OpenCv => {
+            let radial = k(0) * r2 + k(1) * r2 * r2;
+            (
+                u * radial + two * k(2) * uv + k(3) * (r2 + two * u2),
+                v * radial + two * k(3) * uv + k(2) * (r2 + two * v2),
+            )
+        }
+        // k1, k2, k3, k4 on theta: radial = k1 t^2 + k2 t^4 + k3 t^6 + k4 t^8.
+        CameraModelId::OpenCvFisheye => {
+            let t4 = r2 * r2;
+            let t6 = t4 * r2;
+            let t8 = t4 * t4;
+            let radial = k(0) * r2 + k(1) * t4 + k(2) * t6 + k(3) * t8;
+            (u * radial, v * radial)
+        }
+        // k1, k2, p1, p2, k3, k4, k5, k6: rational radial plus tangential.
+        CameraModelId::FullOpenCv => {
+            let r4 = r2 * r2;
+            let r6 = r4 * r2;
+            let radial = (one + k(0) * r2 + k(1) * r4 + k(4) * r6) / (one + k(5) * r2 + k(6) * r4 + k(7) * r6);
+            (
+                u * radial + two * k(2) * uv + k(3) * (r2 + two * u2) - u,
+                v * radial + two * k(3) * uv + k(2) * (r2 + two * v2) - v,
+            )
+        }
+        // Unsupported models never reach here (Camera::new refuses them).
+        CameraModelId::Fov | CameraModelId::ThinPrismFisheye | CameraModelId::RadTanThinPrismFisheye => (zero, zero),
+    }
+}
+
+/// Inverts `p + distortion(p) = distorted` for `p`, as COLMAP's `IterativeUndistortion`:
+/// at most 100 Newton steps with the exact 2x2 Jacobian, each step clipped to a trust
+/// region of radius `max(0.1 |p|, 0.1)`, converged once a step's squared norm is below
+/// `1e-10`. `None` if it does not converge or the Jacobian is singular.
+fn iterative_undistortion(model: CameraModelId, extra: &[f64], distorted: glam::DVec2) -> Option<glam::DVec2> {
+    const NUM_ITERATIONS: usize = 100;
+    const MIN_STEP_SQUARED_NORM: f64 = 1e-10;
+    const REL_STEP_RADIUS: f64 = 0.1;
+    const STEP_RADIUS: f64 = 0.1;
+    let mut x = distorted;
+    for _ in 0..NUM_ITERATIONS {
+        let (du, dv) = distortion(model, extra, Dual2::variable(x.x, 0), Dual2::variable(x.y, 1));
+        let j00 = du.grad[0] + 1.0;
+        let j01 = du.grad[1];
+        let j10 = dv.grad[0];
+        let j11 = dv.grad[1] + 1.0;
+        let rx = x.x + du.value - distorted.x;
+        let ry = x.y + dv.value - distorted.y;
+        let det = j00 * j11 - j01 * j10;
+        if !(det.abs() > f64::MIN_POSITIVE) || !det.is_finite() {
+            return None;
+        }
+        let mut step = glam::DVec2::new((j11 * rx - j01 * ry) / det, (j00 * ry - j10 * rx) / det);
+        let radius_sqr = (x.length_squared() * REL_STEP_RADIUS * REL_STEP_RADIUS).max(STEP_RADIUS * STEP_RADIUS);
+        let step_sqr = step.length_squared();
+        if !step_sqr.is_finite() {
+            return None;
+        }
+        if step_sqr > radius_sqr {
+            step *= (radius_sqr / step_sqr).sqrt();
+        }
+        x -= step;
+        if step.length_squared() < MIN_STEP_SQUARED_NORM {
+            return Some(x);
+        }
+    }
+    None
 }

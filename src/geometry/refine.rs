@@ -1,0 +1,361 @@
+//! Levenberg-Marquardt refinement of an absolute pose on 2D-3D correspondences.
+//!
+//! Residuals are reprojection errors in the **normalized image plane**:
+//! `r_i = (p_x / p_z - x_i, p_y / p_z - y_i)` with `p = R X_i + t` the camera-frame point
+//! and `x_i` undistorted normalized image coordinates (pixels / focal length). The cost is
+//! `sum_i w_i loss(|r_i|^2)` with an optional per-correspondence weight `w_i` and a
+//! [`RobustLoss`], minimised by iteratively reweighted Gauss-Newton steps with
+//! Marquardt damping.
+//!
+//! Pose update (on SO(3) x R^3, **left perturbation in the camera frame**): a step
+//! `delta = (omega, dt)` maps every camera-frame point `p` to `exp([omega]x) p + dt`, i.e.
+//! `R <- exp([omega]x) R` and `t <- exp([omega]x) t + dt`. Perturbing in the camera frame
+//! keeps the rotation and translation columns of the Jacobian decoupled even when the map's
+//! origin is kilometres away. The 6x6 normal equations live on the stack (nalgebra
+//! `Matrix6` and its Cholesky): no allocation.
+
+use glam::{DMat3, DQuat, DVec2, DVec3};
+use nalgebra::{Matrix6, Vector6};
+
+use super::loss::RobustLoss;
+use super::pose::Pose;
+
+/// Options of [`refine_pose`].
+#[derive(Clone, Copy, Debug)]
+#[non_exhaustive]
+pub struct RefineOptions {
+    /// Maximum number of Levenberg-Marquardt iterations (accepted or rejected steps).
+    /// Default: 30.
+    pub max_iterations: u32,
+    /// Initial Marquardt damping (relative to the normal equations' diagonal). Default: 1e-3.
+    pub initial_lambda: f64,
+    /// Stop once a step's norm (radians and map units) falls below this. Default: 1e-10.
+    pub step_tolerance: f64,
+    /// Stop once the gradient's largest component falls below this. Default: 1e-14.
+    pub gradient_tolerance: f64,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        Self { max_iterations: 30, initial_lambda: 1e-3, step_tolerance: 1e-10, gradient_tolerance: 1e-14 }
+    }
+}
+
+impl RefineOptions {
+    /// Sets [`RefineOptions::max_iterations`].
+    pub fn max_iterations(mut self, value: u32) -> Self {
+        self.max_iterations = value;
+        self
+    }
+    /// Sets [`RefineOptions::initial_lambda`].
+    pub fn initial_lambda(mut self, value: f64) -> Self {
+        self.initial_lambda = value;
+        self
+    }
+    /// Sets [`RefineOptions::step_tolerance`].
+    pub fn step_tolerance(mut self, value: f64) -> Self {
+        self.step_tolerance = value;
+        self
+    }
+    /// Sets [`RefineOptions::gradient_tolerance`].
+    pub fn gradient_tolerance(mut self, value: f64) -> Self {
+        self.gradient_tolerance = value;
+        self
+    }
+}
+
+/// What a refinement did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RefineSummary {
+    /// Iterations run (accepted and rejected steps).
+    pub iterations: u32,
+    /// Robust cost of the initial pose (normalized-plane units squared).
+    pub initial_cost: f64,
+    /// Robust cost of the returned pose (never above `initial_cost`).
+    pub final_cost: f64,
+    /// Whether a tolerance was met (rather than the iteration cap or a stalled damping).
+    pub converged: bool,
+    /// Correspondences that contributed (finite, in front of the initial camera).
+    pub num_used: u32,
+}
+
+/// Applies a step `delta = (omega_x, omega_y, omega_z, dt_x, dt_y, dt_z)` as a left
+/// perturbation in the camera frame: `R <- exp([omega]x) R`, `t <- exp([omega]x) t + dt`.
+pub fn apply_update(pose: &Pose, delta: &[f64; 6]) -> Pose {
+    let dq = DQuat::from_scaled_axis(DVec3::new(delta[0], delta[1], delta[2]));
+    Pose {
+        rotation: (dq * pose.rotation).normalize(),
+        translation: dq * pose.translation + DVec3::new(delta[3], delta[4], delta[5]),
+    }
+}
+
+/// The normalized-plane residual of one correspondence and its 2x6 Jacobian with respect
+/// to the step of [`apply_update`] (rows: x, y; columns: omega, dt). `None` when the point
+/// is not in front of the camera (`z <= 1e-12`) or anything is not finite.
+#[inline]
+pub fn residual_and_jacobian(rotation: &DMat3, translation: DVec3, image_point: DVec2, world_point: DVec3) -> Option<(DVec2, [[f64; 6]; 2])> {
+    let p = *rotation * world_point + translation;
+    if !(p.z > 1e-12) {
+        return None;
+    }
+    let inv_z = 1.0 / p.z;
+    let u = p.x * inv_z;
+    let v = p.y * inv_z;
+    let r = DVec2::new(u - image_point.x, v - image_point.y);
+    if !r.is_finite() {
+        return None;
+    }
+    // d(u, v)/dp = (1/z) [[1, 0, -u], [0, 1, -v]]; dp/domega = -[p]x; dp/dt = I.
+    let (px, py, pz) = (p.x, p.y, p.z);
+    let jx = [
+        inv_z * (-u * py),
+        inv_z * (pz + u * px),
+        inv_z * (-py),
+        inv_z,
+        0.0,
+        -u * inv_z,
+    ];
+    let jy = [
+        inv_z * (-pz - v * py),
+        inv_z * (v * px),
+        inv_z * px,
+        0.0,
+        inv_z,
+        -v * inv_z,
+    ];
+    Some((r, [jx, jy]))
+}
+
+/// Refines `pose` (world-to-camera) on all correspondences: `image_points` are undistorted
+/// normalized image coordinates `(x/z, y/z)`, `world_points` their 3D points, `weights`
+/// optional non-negative per-correspondence weights (others count as zero). Only the first
+/// `min(len)` entries of the slices are used. Returns the refined pose (never of higher
+/// cost than the input) and a summary. Allocation-free.
+pub fn refine_pose<L: RobustLoss>(
+    pose: &Pose,
+    image_points: &[DVec2],
+    world_points: &[DVec3],
+    weights: Option<&[f64]>,
+    loss: &L,
+    opts: &RefineOptions,
+) -> (Pose, RefineSummary) {
+    refine_pose_on(pose, image_points, world_points, weights, None, loss, opts)
+}
+
+/// [`refine_pose`] on the subset `indices` of the correspondences (all when `None`);
+/// out-of-range indices are ignored.
+pub fn refine_pose_on<L: RobustLoss>(
+    pose: &Pose,
+    image_points: &[DVec2],
+    world_points: &[DVec3],
+    weights: Option<&[f64]>,
+    indices: Option<&[u32]>,
+    loss: &L,
+    opts: &RefineOptions,
+) -> (Pose, RefineSummary) {
+    let n = image_points.len().min(world_points.len());
+    let problem = Problem { image_points: &image_points[..n], world_points: &world_points[..n], weights, indices };
+    let mut summary = RefineSummary::default();
+    if !pose.is_finite() {
+        return (*pose, summary);
+    }
+    let mut current = *pose;
+    let (mut cost, used) = problem.cost(&current, loss);
+    summary.initial_cost = cost;
+    summary.final_cost = cost;
+    summary.num_used = used;
+    if used == 0 {
+        return (current, summary);
+    }
+    let mut lambda = opts.initial_lambda;
+    let mut normal = problem.normal_equations(&current, loss);
+    while summary.iterations < opts.max_iterations {
+        summary.iterations += 1;
+        let (h, g) = normal;
+        if g.amax() < opts.gradient_tolerance {
+            summary.converged = true;
+            break;
+        }
+        let mut damped = h;
+        for k in 0..6 {
+            damped[(k, k)] += lambda * h[(k, k)].max(1e-12);
+        }
+        let Some(chol) = damped.cholesky() else {
+            lambda *= 10.0;
+            if lambda > 1e12 {
+                break;
+            }
+            continue;
+        };
+        let step = -chol.solve(&g);
+        let delta = [step[0], step[1], step[2], step[3], step[4], step[5]];
+        let candidate = apply_update(&current, &delta);
+        let (new_cost, _) = problem.cost(&candidate, loss);
+        if new_cost.is_finite() && new_cost < cost {
+            current = candidate;
+            cost = new_cost;
+            lambda = (lambda * 0.1).max(1e-12);
+            let step_norm = step.norm();
+            if step_norm < opts.step_tolerance * (1.0 + current.translation.length()) {
+                summary.converged = true;
+                break;
+            }
+            normal = problem.normal_equations(&current, loss);
+        } else {
+            lambda *= 10.0;
+            if lambda > 1e12 || step.norm() < opts.step_tolerance {
+                summary.converged = step.norm() < opts.step_tolerance;
+                break;
+            }
+        }
+    }
+    summary.final_cost = cost;
+    (current, summary)
+}
+
+struct Problem<'a> {
+    image_points: &'a [DVec2],
+    world_points: &'a [DVec3],
+    weights: Option<&'a [f64]>,
+    indices: Option<&'a [u32]>,
+}
+
+impl Problem<'_> {
+    /// Calls `f(index, weight)` for each usable correspondence.
+    #[inline]
+    fn for_each(&self, mut f: impl FnMut(usize, f64)) {
+        let weight = |i: usize| -> f64 {
+            match self.weights {
+                None => 1.0,
+                Some(w) => match w.get(i) {
+                    Some(v) if *v > 0.0 && v.is_finite() => *v,
+                    _ => 0.0,
+                },
+            }
+        };
+        match self.indices {
+            None => {
+                for i in 0..self.image_points.len() {
+                    let w = weight(i);
+                    if w > 0.0 {
+                        f(i, w);
+                    }
+                }
+            }
+            Some(indices) => {
+                for &i in indices {
+                    let i = i as usize;
+                    if i < self.image_points.len() {
+                        let w = weight(i);
+                        if w > 0.0 {
+                            f(i, w);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn cost<L: RobustLoss>(&self, pose: &Pose, loss: &L) -> (f64, u32) {
+        let r = pose.rotation_matrix();
+        let t = pose.translation;
+        let mut cost = 0.0;
+        let mut used = 0;
+        self.for_each(|i, w| {
+            let p = r * self.world_points[i] + t;
+            if p.z > 1e-12 {
+                let e = DVec2::new(p.x / p.z, p.y / p.z) - self.image_points[i];
+                let r2 = e.length_squared();
+                if r2.is_finite() {
+                    cost += w * loss.loss(r2);
+                    used += 1;
+                }
+            }
+        });
+        (cost, used)
+    }
+
+    fn normal_equations<L: RobustLoss>(&self, pose: &Pose, loss: &L) -> (Matrix6<f64>, Vector6<f64>) {
+        let r = pose.rotation_matrix();
+        let t = pose.translation;
+        let mut h = Matrix6::<f64>::zeros();
+        let mut g = Vector6::<f64>::zeros();
+        self.for_each(|i, w| {
+            if let Some((res, jac)) = residual_and_jacobian(&r, t, self.image_points[i], self.world_points[i]) {
+                let weight = w * loss.weight(res.length_squared());
+                let rr = [res.x, res.y];
+                for (row, rv) in jac.iter().zip(rr) {
+                    for a in 0..6 {
+                        let wa = weight * row[a];
+                        g[a] += wa * rv;
+                        for b in a..6 {
+                            h[(a, b)] += wa * row[b];
+                        }
+                    }
+                }
+            }
+        });
+        for a in 0..6 {
+            for b in 0..a {
+                h[(a, b)] = h[(b, a)];
+            }
+        }
+        (h, g)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::loss::{CauchyLoss, TrivialLoss};
+    use crate::rng::SplitMix64;
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let mut rng = SplitMix64::new(9);
+        for _ in 0..50 {
+            let pose = Pose::new(
+                DQuat::from_scaled_axis(DVec3::new(rng.normal(), rng.normal(), rng.normal()) * 0.5),
+                DVec3::new(rng.normal(), rng.normal(), 6.0 + rng.normal()),
+            );
+            let world = DVec3::new(rng.normal(), rng.normal(), rng.normal());
+            let image = DVec2::new(rng.normal() * 0.1, rng.normal() * 0.1);
+            let Some((r0, jac)) = residual_and_jacobian(&pose.rotation_matrix(), pose.translation, image, world) else {
+                continue;
+            };
+            for k in 0..6 {
+                let h = 1e-6;
+                let mut plus = [0.0; 6];
+                plus[k] = h;
+                let mut minus = [0.0; 6];
+                minus[k] = -h;
+                let pp = apply_update(&pose, &plus);
+                let pm = apply_update(&pose, &minus);
+                let (rp, _) = residual_and_jacobian(&pp.rotation_matrix(), pp.translation, image, world).unwrap();
+                let (rm, _) = residual_and_jacobian(&pm.rotation_matrix(), pm.translation, image, world).unwrap();
+                let numeric = (rp - rm) / (2.0 * h);
+                assert!((numeric.x - jac[0][k]).abs() < 1e-6 * (1.0 + numeric.x.abs()), "col {k} x: {numeric} vs {jac:?} (r0 {r0})");
+                assert!((numeric.y - jac[1][k]).abs() < 1e-6 * (1.0 + numeric.y.abs()), "col {k} y: {numeric} vs {jac:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn refinement_recovers_a_perturbed_pose() {
+        let mut rng = SplitMix64::new(21);
+        let truth = Pose::new(DQuat::from_rotation_y(0.3), DVec3::new(0.2, -0.1, 1.0));
+        let mut image = Vec::new();
+        let mut world = Vec::new();
+        for _ in 0..50 {
+            let cam = DVec3::new(rng.normal() * 2.0, rng.normal(), 5.0 + 5.0 * rng.next_f64());
+            world.push(truth.inverse().transform(cam));
+            image.push(DVec2::new(cam.x / cam.z, cam.y / cam.z));
+        }
+        let start = apply_update(&truth, &[0.02, -0.03, 0.01, 0.1, -0.05, 0.2]);
+        let (refined, summary) = refine_pose(&start, &image, &world, None, &TrivialLoss, &RefineOptions::default());
+        assert!(summary.final_cost < 1e-20, "{summary:?}");
+        assert!(refined.rotation_error_deg(&truth) < 1e-8 && refined.position_error(&truth) < 1e-8);
+        let (refined, _) = refine_pose(&start, &image, &world, None, &CauchyLoss::new(0.01), &RefineOptions::default());
+        assert!(refined.position_error(&truth) < 1e-8);
+    }
+}
