@@ -115,3 +115,233 @@ fn camera_rejects_bad_points() {
     let cam = Camera::new(CameraModelId::SimpleRadial, 1000, 1000, &[500.0, 500.0, 500.0, -0.5]).unwrap();
     assert!(cam.normalized_from_pixel(DVec2::new(1e6, 1e6)).is_none());
 }
+
+// ---------------------------------------------------------------------------------------
+// P3P, refinement and RANSAC on generated problems
+
+use semloc::geometry::refine::{RefineOptions, apply_update};
+use semloc::geometry::{CauchyLoss, Pose, TrivialLoss, p3p, refine_pose};
+use semloc::ransac::{AbsolutePoseRansac, RansacError, RansacOptions, StopReason};
+
+const FOCAL_PX: f64 = 1000.0;
+
+/// A generated localization problem: a camera looking at a street-like scene; inliers are
+/// the true projections with pixel noise, outliers pair a random keypoint with a random
+/// scene point. `is_inlier` marks the true correspondences.
+struct Problem {
+    truth: Pose,
+    image_points: Vec<DVec2>,
+    world_points: Vec<DVec3>,
+    is_inlier: Vec<bool>,
+}
+
+fn make_problem(n: usize, outlier_ratio: f64, noise_px: f64, seed: u64) -> Problem {
+    let mut rng = SplitMix64::new(seed);
+    let axis = DVec3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
+    let truth = Pose::from_center(
+        DQuat::from_axis_angle(axis, rng.next_f64() * 3.0),
+        DVec3::new(rng.normal() * 50.0, rng.normal() * 50.0, rng.normal() * 5.0),
+    );
+    let num_outliers = (n as f64 * outlier_ratio).round() as usize;
+    let mut image_points = Vec::with_capacity(n);
+    let mut world_points = Vec::with_capacity(n);
+    let mut is_inlier = Vec::with_capacity(n);
+    let to_world = truth.inverse();
+    for i in 0..n {
+        // Keypoints over a 1280 x 960 image, depths 3..80 m.
+        let px = DVec2::new(rng.next_f64() * 1280.0 - 640.0, rng.next_f64() * 960.0 - 480.0);
+        let depth = 3.0 + 77.0 * rng.next_f64();
+        let cam = DVec3::new(px.x / FOCAL_PX, px.y / FOCAL_PX, 1.0) * depth;
+        let world = to_world.transform(cam);
+        let observed = px + DVec2::new(rng.normal(), rng.normal()) * noise_px;
+        if i < num_outliers {
+            let other = DVec2::new(rng.next_f64() * 1280.0 - 640.0, rng.next_f64() * 960.0 - 480.0);
+            image_points.push(other / FOCAL_PX);
+            is_inlier.push(false);
+        } else {
+            image_points.push(observed / FOCAL_PX);
+            is_inlier.push(true);
+        }
+        world_points.push(world);
+    }
+    // Interleave so that inliers are not a prefix.
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        order.swap(i, rng.below(i as u32 + 1) as usize);
+    }
+    Problem {
+        truth,
+        image_points: order.iter().map(|&i| image_points[i]).collect(),
+        world_points: order.iter().map(|&i| world_points[i]).collect(),
+        is_inlier: order.iter().map(|&i| is_inlier[i]).collect(),
+    }
+}
+
+fn mean_reprojection_px(pose: &Pose, p: &Problem) -> f64 {
+    let mut sum = 0.0;
+    let mut count = 0;
+    for i in (0..p.is_inlier.len()).filter(|&i| p.is_inlier[i]) {
+        let c = pose.transform(p.world_points[i]);
+        sum += (DVec2::new(c.x / c.z, c.y / c.z) - p.image_points[i]).length() * FOCAL_PX;
+        count += 1;
+    }
+    sum / count as f64
+}
+
+#[test]
+fn p3p_recovers_pose_on_many_configurations() {
+    let mut found = 0;
+    let trials = 3000;
+    for t in 0..trials {
+        let p = make_problem(3, 0.0, 0.0, 1000 + t);
+        let bearings = [0, 1, 2].map(|i| DVec3::new(p.image_points[i].x, p.image_points[i].y, 1.0).normalize());
+        let world = [p.world_points[0], p.world_points[1], p.world_points[2]];
+        let sols = p3p(&bearings, &world);
+        if sols.iter().any(|s| s.rotation_error_deg(&p.truth) < 1e-5 && s.position_error(&p.truth) < 1e-5) {
+            found += 1;
+        }
+    }
+    assert!(found >= trials * 998 / 1000, "recovered {found} of {trials}");
+}
+
+#[test]
+fn refinement_lowers_reprojection_error() {
+    let p = make_problem(300, 0.0, 1.0, 7);
+    let start = apply_update(&p.truth, &[0.01, -0.008, 0.005, 0.3, -0.2, 0.4]);
+    let before = mean_reprojection_px(&start, &p);
+    let (refined, summary) =
+        refine_pose(&start, &p.image_points, &p.world_points, None, &TrivialLoss, &RefineOptions::default());
+    let after = mean_reprojection_px(&refined, &p);
+    assert!(summary.final_cost < summary.initial_cost);
+    assert!(after < 0.2 * before && after < 1.5, "{before} px -> {after} px");
+    assert!(refined.position_error(&p.truth) < 0.5 && refined.rotation_error_deg(&p.truth) < 0.2);
+    // Weighted, robust variant on data with outliers still improves on the truth's cost.
+    let q = make_problem(300, 0.3, 1.0, 8);
+    let weights = vec![2.0; 300];
+    let loss = CauchyLoss::new(3.0 / FOCAL_PX);
+    let start = apply_update(&q.truth, &[0.005, 0.0, -0.004, 0.1, 0.1, -0.2]);
+    let (refined, summary) = refine_pose(&start, &q.image_points, &q.world_points, Some(&weights), &loss, &RefineOptions::default());
+    assert!(summary.final_cost < summary.initial_cost);
+    assert!(mean_reprojection_px(&refined, &q) < mean_reprojection_px(&start, &q));
+}
+
+#[test]
+fn ransac_recovers_pose_at_90_percent_outliers() {
+    let p = make_problem(1000, 0.9, 1.0, 42);
+    let mut ransac = AbsolutePoseRansac::with_capacity(1000);
+    let opts = RansacOptions::default().max_error_px(6.0).seed(1);
+    let est = ransac.estimate(&p.image_points, &p.world_points, None, FOCAL_PX, &opts).unwrap();
+    assert!(est.pose.position_error(&p.truth) < 0.5, "{:?}", est.stats);
+    assert!(est.pose.rotation_error_deg(&p.truth) < 0.5);
+    let true_inliers = p.is_inlier.iter().filter(|b| **b).count() as u32;
+    assert!(est.stats.num_inliers >= true_inliers * 95 / 100 && est.stats.num_inliers <= true_inliers + 10, "{:?}", est.stats);
+    assert_eq!(ransac.inliers().len(), 1000);
+    assert_eq!(ransac.inliers().iter().filter(|b| **b).count() as u32, est.stats.num_inliers);
+    assert!(est.stats.lo_runs >= 1);
+    eprintln!("90% outliers: {:?}", est.stats);
+}
+
+#[test]
+fn ransac_at_low_outlier_ratio_stops_early() {
+    let p = make_problem(4000, 0.25, 1.0, 3);
+    let mut ransac = AbsolutePoseRansac::with_capacity(4000);
+    let est = ransac.estimate(&p.image_points, &p.world_points, None, FOCAL_PX, &RansacOptions::default()).unwrap();
+    assert_eq!(est.stats.stopped_by, StopReason::Converged);
+    assert!(est.stats.iterations < 100, "{:?}", est.stats);
+    assert!(est.pose.position_error(&p.truth) < 0.2 && est.pose.rotation_error_deg(&p.truth) < 0.1);
+}
+
+#[test]
+fn weights_matter_at_a_tiny_iteration_budget() {
+    // 95 % outliers and 15 samples: uniform sampling draws an all-inlier sample with
+    // probability about 1 - (1 - 0.05^3)^15 = 0.2 %; with the correct matches weighted 100x
+    // the weighted inlier ratio is 0.84 and nearly every sample is good.
+    let n = 1000;
+    let opts = RansacOptions::default().max_error_px(6.0).min_iterations(1).max_iterations(15);
+    let mut ransac = AbsolutePoseRansac::with_capacity(n);
+    let mut uniform_ok = 0;
+    let mut weighted_ok = 0;
+    let trials = 10;
+    for t in 0..trials {
+        let p = make_problem(n, 0.95, 1.0, 500 + t);
+        let good = |e: &Result<semloc::ransac::PoseEstimate, RansacError>| {
+            e.as_ref().is_ok_and(|e| e.pose.position_error(&p.truth) < 1.0 && e.pose.rotation_error_deg(&p.truth) < 1.0)
+        };
+        let opts = opts.seed(t);
+        if good(&ransac.estimate(&p.image_points, &p.world_points, None, FOCAL_PX, &opts)) {
+            uniform_ok += 1;
+        }
+        let weights: Vec<f64> = p.is_inlier.iter().map(|&b| if b { 100.0 } else { 1.0 }).collect();
+        let weighted = ransac.estimate(&p.image_points, &p.world_points, Some(&weights), FOCAL_PX, &opts);
+        if good(&weighted) {
+            weighted_ok += 1;
+            assert!(weighted.unwrap().stats.weighted_inlier_ratio > 0.8);
+        }
+    }
+    assert_eq!(weighted_ok, trials, "weighted sampling must always succeed");
+    assert!(uniform_ok <= 1, "uniform sampling succeeded {uniform_ok} of {trials} times");
+}
+
+#[test]
+fn ransac_is_deterministic() {
+    let p = make_problem(1000, 0.5, 1.0, 9);
+    let weights: Vec<f64> = (0..1000).map(|i| 1.0 + (i % 7) as f64).collect();
+    let opts = RansacOptions::default().seed(77);
+    let a = AbsolutePoseRansac::with_capacity(1000).estimate(&p.image_points, &p.world_points, Some(&weights), FOCAL_PX, &opts).unwrap();
+    let mut ransac = AbsolutePoseRansac::with_capacity(2000);
+    // A previous call with other data must not influence the next one.
+    let q = make_problem(1500, 0.2, 1.0, 10);
+    ransac.estimate(&q.image_points, &q.world_points, None, FOCAL_PX, &opts).unwrap();
+    let b = ransac.estimate(&p.image_points, &p.world_points, Some(&weights), FOCAL_PX, &opts).unwrap();
+    let bits = |e: &semloc::ransac::PoseEstimate| e.pose.to_wxyz_t().map(f64::to_bits);
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(a.stats, b.stats);
+    let c = ransac.estimate(&p.image_points, &p.world_points, Some(&weights), FOCAL_PX, &opts.seed(78)).unwrap();
+    // Another seed takes another path to the same pose.
+    assert!(c.pose.position_error(&p.truth) < 0.5);
+}
+
+#[test]
+fn ransac_bad_inputs_give_errors_not_panics() {
+    let mut ransac = AbsolutePoseRansac::with_capacity(100);
+    let opts = RansacOptions::default();
+    let p = make_problem(50, 0.2, 1.0, 11);
+    let (img, wld) = (&p.image_points[..], &p.world_points[..]);
+    assert_eq!(ransac.estimate(&img[..2], &wld[..2], None, FOCAL_PX, &opts), Err(RansacError::TooFewCorrespondences));
+    assert!(matches!(ransac.estimate(img, &wld[..49], None, FOCAL_PX, &opts), Err(RansacError::InvalidInput(_))));
+    assert!(matches!(ransac.estimate(img, wld, Some(&[1.0; 3]), FOCAL_PX, &opts), Err(RansacError::InvalidInput(_))));
+    assert!(matches!(ransac.estimate(img, wld, None, f64::NAN, &opts), Err(RansacError::InvalidInput(_))));
+    assert!(matches!(ransac.estimate(img, wld, None, 0.0, &opts), Err(RansacError::InvalidInput(_))));
+    assert!(matches!(ransac.estimate(img, wld, None, FOCAL_PX, &opts.max_error_px(-1.0)), Err(RansacError::InvalidInput(_))));
+    let big = make_problem(101, 0.2, 1.0, 12);
+    assert_eq!(ransac.estimate(&big.image_points, &big.world_points, None, FOCAL_PX, &opts), Err(RansacError::CapacityExceeded));
+    assert!(ransac.inliers().is_empty());
+
+    // All NaN / infinite.
+    let nan_img = vec![DVec2::NAN; 50];
+    assert_eq!(ransac.estimate(&nan_img, wld, None, FOCAL_PX, &opts), Err(RansacError::NoModel));
+    let inf_wld = vec![DVec3::INFINITY; 50];
+    assert_eq!(ransac.estimate(img, &inf_wld, None, FOCAL_PX, &opts), Err(RansacError::NoModel));
+    // Duplicated correspondences: every sample is degenerate.
+    let dup_img = vec![img[0]; 50];
+    let dup_wld = vec![wld[0]; 50];
+    assert_eq!(ransac.estimate(&dup_img, &dup_wld, None, FOCAL_PX, &opts.max_iterations(200)), Err(RansacError::NoModel));
+    // Collinear world points.
+    let line_wld: Vec<DVec3> = (0..50).map(|i| DVec3::new(i as f64, 2.0 * i as f64, 5.0)).collect();
+    let line = ransac.estimate(img, &line_wld, None, FOCAL_PX, &opts.max_iterations(200));
+    assert!(line.is_err() || line.unwrap().pose.is_finite());
+    // Some bad entries among good ones, and pathological weights: still the right pose.
+    let mut img2 = p.image_points.clone();
+    let mut wld2 = p.world_points.clone();
+    img2[3] = DVec2::new(f64::NAN, 0.0);
+    wld2[4] = DVec3::new(0.0, f64::INFINITY, 0.0);
+    img2[5] = img2[6];
+    wld2[5] = wld2[6];
+    let weights: Vec<f64> = (0..50).map(|i| match i % 4 { 0 => f64::NAN, 1 => -1.0, 2 => 0.0, _ => f64::INFINITY }).collect();
+    let est = ransac.estimate(&img2, &wld2, Some(&weights), FOCAL_PX, &opts).unwrap();
+    assert!(est.pose.position_error(&p.truth) < 0.5);
+    assert!(!ransac.inliers()[3] && !ransac.inliers()[4]);
+    // A deadline in the past stops sampling at once: no model (nothing was tried).
+    let past = std::time::Instant::now();
+    assert_eq!(ransac.estimate(img, wld, None, FOCAL_PX, &opts.deadline(Some(past))), Err(RansacError::NoModel));
+}
