@@ -28,13 +28,9 @@ fn load_camera_fixtures() -> Vec<FixtureCamera> {
         .map(|c| {
             let model = CameraModelId::from_name(c["model"].as_str().unwrap()).unwrap();
             let params: Vec<f64> = c["params"].as_array().unwrap().iter().map(num).collect();
-            let camera = Camera::new(
-                model,
-                c["width"].as_u64().unwrap() as u32,
-                c["height"].as_u64().unwrap() as u32,
-                &params,
-            )
-            .unwrap();
+            let camera =
+                Camera::new(model, c["width"].as_u64().unwrap() as u32, c["height"].as_u64().unwrap() as u32, &params)
+                    .unwrap();
             let rows = |key: &str| -> Vec<Vec<f64>> {
                 c[key].as_array().unwrap().iter().map(|r| r.as_array().unwrap().iter().map(num).collect()).collect()
             };
@@ -220,7 +216,8 @@ fn refinement_lowers_reprojection_error() {
     let weights = vec![2.0; 300];
     let loss = CauchyLoss::new(3.0 / FOCAL_PX);
     let start = apply_update(&q.truth, &[0.005, 0.0, -0.004, 0.1, 0.1, -0.2]);
-    let (refined, summary) = refine_pose(&start, &q.image_points, &q.world_points, Some(&weights), &loss, &RefineOptions::default());
+    let (refined, summary) =
+        refine_pose(&start, &q.image_points, &q.world_points, Some(&weights), &loss, &RefineOptions::default());
     assert!(summary.final_cost < summary.initial_cost);
     assert!(mean_reprojection_px(&refined, &q) < mean_reprojection_px(&start, &q));
 }
@@ -234,7 +231,11 @@ fn ransac_recovers_pose_at_90_percent_outliers() {
     assert!(est.pose.position_error(&p.truth) < 0.5, "{:?}", est.stats);
     assert!(est.pose.rotation_error_deg(&p.truth) < 0.5);
     let true_inliers = p.is_inlier.iter().filter(|b| **b).count() as u32;
-    assert!(est.stats.num_inliers >= true_inliers * 95 / 100 && est.stats.num_inliers <= true_inliers + 10, "{:?}", est.stats);
+    assert!(
+        est.stats.num_inliers >= true_inliers * 95 / 100 && est.stats.num_inliers <= true_inliers + 10,
+        "{:?}",
+        est.stats
+    );
     assert_eq!(ransac.inliers().len(), 1000);
     assert_eq!(ransac.inliers().iter().filter(|b| **b).count() as u32, est.stats.num_inliers);
     assert!(est.stats.lo_runs >= 1);
@@ -287,7 +288,9 @@ fn ransac_is_deterministic() {
     let p = make_problem(1000, 0.5, 1.0, 9);
     let weights: Vec<f64> = (0..1000).map(|i| 1.0 + (i % 7) as f64).collect();
     let opts = RansacOptions::default().seed(77);
-    let a = AbsolutePoseRansac::with_capacity(1000).estimate(&p.image_points, &p.world_points, Some(&weights), FOCAL_PX, &opts).unwrap();
+    let a = AbsolutePoseRansac::with_capacity(1000)
+        .estimate(&p.image_points, &p.world_points, Some(&weights), FOCAL_PX, &opts)
+        .unwrap();
     let mut ransac = AbsolutePoseRansac::with_capacity(2000);
     // A previous call with other data must not influence the next one.
     let q = make_problem(1500, 0.2, 1.0, 10);
@@ -312,9 +315,15 @@ fn ransac_bad_inputs_give_errors_not_panics() {
     assert!(matches!(ransac.estimate(img, wld, Some(&[1.0; 3]), FOCAL_PX, &opts), Err(RansacError::InvalidInput(_))));
     assert!(matches!(ransac.estimate(img, wld, None, f64::NAN, &opts), Err(RansacError::InvalidInput(_))));
     assert!(matches!(ransac.estimate(img, wld, None, 0.0, &opts), Err(RansacError::InvalidInput(_))));
-    assert!(matches!(ransac.estimate(img, wld, None, FOCAL_PX, &opts.max_error_px(-1.0)), Err(RansacError::InvalidInput(_))));
+    assert!(matches!(
+        ransac.estimate(img, wld, None, FOCAL_PX, &opts.max_error_px(-1.0)),
+        Err(RansacError::InvalidInput(_))
+    ));
     let big = make_problem(101, 0.2, 1.0, 12);
-    assert_eq!(ransac.estimate(&big.image_points, &big.world_points, None, FOCAL_PX, &opts), Err(RansacError::CapacityExceeded));
+    assert_eq!(
+        ransac.estimate(&big.image_points, &big.world_points, None, FOCAL_PX, &opts),
+        Err(RansacError::CapacityExceeded)
+    );
     assert!(ransac.inliers().is_empty());
 
     // All NaN / infinite.
@@ -325,7 +334,10 @@ fn ransac_bad_inputs_give_errors_not_panics() {
     // Duplicated correspondences: every sample is degenerate.
     let dup_img = vec![img[0]; 50];
     let dup_wld = vec![wld[0]; 50];
-    assert_eq!(ransac.estimate(&dup_img, &dup_wld, None, FOCAL_PX, &opts.max_iterations(200)), Err(RansacError::NoModel));
+    assert_eq!(
+        ransac.estimate(&dup_img, &dup_wld, None, FOCAL_PX, &opts.max_iterations(200)),
+        Err(RansacError::NoModel)
+    );
     // Collinear world points.
     let line_wld: Vec<DVec3> = (0..50).map(|i| DVec3::new(i as f64, 2.0 * i as f64, 5.0)).collect();
     let line = ransac.estimate(img, &line_wld, None, FOCAL_PX, &opts.max_iterations(200));
@@ -337,7 +349,14 @@ fn ransac_bad_inputs_give_errors_not_panics() {
     wld2[4] = DVec3::new(0.0, f64::INFINITY, 0.0);
     img2[5] = img2[6];
     wld2[5] = wld2[6];
-    let weights: Vec<f64> = (0..50).map(|i| match i % 4 { 0 => f64::NAN, 1 => -1.0, 2 => 0.0, _ => f64::INFINITY }).collect();
+    let weights: Vec<f64> = (0..50)
+        .map(|i| match i % 4 {
+            0 => f64::NAN,
+            1 => -1.0,
+            2 => 0.0,
+            _ => f64::INFINITY,
+        })
+        .collect();
     let est = ransac.estimate(&img2, &wld2, Some(&weights), FOCAL_PX, &opts).unwrap();
     assert!(est.pose.position_error(&p.truth) < 0.5);
     assert!(!ransac.inliers()[3] && !ransac.inliers()[4]);

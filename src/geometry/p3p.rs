@@ -90,7 +90,8 @@ pub fn p3p(bearings: &[DVec3; 3], world: &[DVec3; 3]) -> P3pSolutions {
             // Two planes can yield the same solution (double root): keep one.
             let duplicate = out.iter().any(|p: &Pose| {
                 p.rotation.dot(pose.rotation).abs() > 1.0 - 1e-12
-                    && (p.translation - pose.translation).length_squared() <= 1e-18 * (1.0 + pose.translation.length_squared())
+                    && (p.translation - pose.translation).length_squared()
+                        <= 1e-18 * (1.0 + pose.translation.length_squared())
             });
             if !duplicate {
                 // Capacity 4 = at most 2 planes x 2 roots, so this never overflows.

@@ -93,7 +93,12 @@ pub fn apply_update(pose: &Pose, delta: &[f64; 6]) -> Pose {
 /// to the step of [`apply_update`] (rows: x, y; columns: omega, dt). `None` when the point
 /// is not in front of the camera (`z <= 1e-12`) or anything is not finite.
 #[inline]
-pub fn residual_and_jacobian(rotation: &DMat3, translation: DVec3, image_point: DVec2, world_point: DVec3) -> Option<(DVec2, [[f64; 6]; 2])> {
+pub fn residual_and_jacobian(
+    rotation: &DMat3,
+    translation: DVec3,
+    image_point: DVec2,
+    world_point: DVec3,
+) -> Option<(DVec2, [[f64; 6]; 2])> {
     let p = *rotation * world_point + translation;
     if !(p.z > 1e-12) {
         return None;
@@ -107,22 +112,8 @@ pub fn residual_and_jacobian(rotation: &DMat3, translation: DVec3, image_point: 
     }
     // d(u, v)/dp = (1/z) [[1, 0, -u], [0, 1, -v]]; dp/domega = -[p]x; dp/dt = I.
     let (px, py, pz) = (p.x, p.y, p.z);
-    let jx = [
-        inv_z * (-u * py),
-        inv_z * (pz + u * px),
-        inv_z * (-py),
-        inv_z,
-        0.0,
-        -u * inv_z,
-    ];
-    let jy = [
-        inv_z * (-pz - v * py),
-        inv_z * (v * px),
-        inv_z * px,
-        0.0,
-        inv_z,
-        -v * inv_z,
-    ];
+    let jx = [inv_z * (-u * py), inv_z * (pz + u * px), inv_z * (-py), inv_z, 0.0, -u * inv_z];
+    let jy = [inv_z * (-pz - v * py), inv_z * (v * px), inv_z * px, 0.0, inv_z, -v * inv_z];
     Some((r, [jx, jy]))
 }
 
@@ -278,29 +269,25 @@ impl Problem<'_> {
     fn normal_equations<L: RobustLoss>(&self, pose: &Pose, loss: &L) -> (Matrix6<f64>, Vector6<f64>) {
         let r = pose.rotation_matrix();
         let t = pose.translation;
-        let mut h = Matrix6::<f64>::zeros();
-        let mut g = Vector6::<f64>::zeros();
+        // Plain arrays in the hot loop (no index checks); upper triangle only.
+        let mut h = [[0.0f64; 6]; 6];
+        let mut g = [0.0f64; 6];
         self.for_each(|i, w| {
             if let Some((res, jac)) = residual_and_jacobian(&r, t, self.image_points[i], self.world_points[i]) {
                 let weight = w * loss.weight(res.length_squared());
-                let rr = [res.x, res.y];
-                for (row, rv) in jac.iter().zip(rr) {
+                for (row, rv) in jac.iter().zip([res.x, res.y]) {
                     for a in 0..6 {
                         let wa = weight * row[a];
                         g[a] += wa * rv;
                         for b in a..6 {
-                            h[(a, b)] += wa * row[b];
+                            h[a][b] += wa * row[b];
                         }
                     }
                 }
             }
         });
-        for a in 0..6 {
-            for b in 0..a {
-                h[(a, b)] = h[(b, a)];
-            }
-        }
-        (h, g)
+        let hm = Matrix6::from_fn(|a, b| if a <= b { h[a][b] } else { h[b][a] });
+        (hm, Vector6::from_column_slice(&g))
     }
 }
 
@@ -334,8 +321,14 @@ mod tests {
                 let (rp, _) = residual_and_jacobian(&pp.rotation_matrix(), pp.translation, image, world).unwrap();
                 let (rm, _) = residual_and_jacobian(&pm.rotation_matrix(), pm.translation, image, world).unwrap();
                 let numeric = (rp - rm) / (2.0 * h);
-                assert!((numeric.x - jac[0][k]).abs() < 1e-6 * (1.0 + numeric.x.abs()), "col {k} x: {numeric} vs {jac:?} (r0 {r0})");
-                assert!((numeric.y - jac[1][k]).abs() < 1e-6 * (1.0 + numeric.y.abs()), "col {k} y: {numeric} vs {jac:?}");
+                assert!(
+                    (numeric.x - jac[0][k]).abs() < 1e-6 * (1.0 + numeric.x.abs()),
+                    "col {k} x: {numeric} vs {jac:?} (r0 {r0})"
+                );
+                assert!(
+                    (numeric.y - jac[1][k]).abs() < 1e-6 * (1.0 + numeric.y.abs()),
+                    "col {k} y: {numeric} vs {jac:?}"
+                );
             }
         }
     }

@@ -5,7 +5,9 @@
 use glam::{DMat3, DVec2, DVec3};
 use heapless::Vec as FixedVec;
 
-use super::lo_ransac::{self, ConsensusWorkspace, Estimator, MAX_MODELS_PER_SAMPLE, RansacError, RansacOptions, RansacStats, RefineStage};
+use super::lo_ransac::{
+    self, ConsensusWorkspace, Estimator, MAX_MODELS_PER_SAMPLE, RansacError, RansacOptions, RansacStats, RefineStage,
+};
 use super::sampler::{AliasSampler, SamplerError};
 use crate::geometry::loss::CauchyLoss;
 use crate::geometry::p3p::p3p;
@@ -112,10 +114,12 @@ impl AbsolutePoseRansac {
             world_points,
             bearings: &self.bearings,
             threshold,
-            lo_options: RefineOptions::default().max_iterations(opts.lo_iterations),
-            final_options: RefineOptions::default().max_iterations(opts.final_iterations),
+            // LO only has to improve the consensus set, not reach machine precision.
+            lo_options: RefineOptions::default().max_iterations(opts.lo_iterations).step_tolerance(1e-7),
+            final_options: RefineOptions::default().max_iterations(opts.final_iterations).step_tolerance(1e-9),
         };
-        let (model, stats) = lo_ransac::run(&mut estimator, &self.sampler, &mut self.consensus, threshold * threshold, opts)?;
+        let (model, stats) =
+            lo_ransac::run(&mut estimator, &self.sampler, &mut self.consensus, threshold * threshold, opts)?;
         let threshold2 = threshold * threshold;
         self.inliers.extend((0..n).map(|i| estimator.residual2(&model, i) < threshold2));
         Ok(PoseEstimate { pose: model.pose, stats })
@@ -165,7 +169,8 @@ impl Estimator for PoseEstimator<'_> {
         let (Some(ba), Some(bb), Some(bc)) = (self.bearings.get(a), self.bearings.get(b), self.bearings.get(c)) else {
             return;
         };
-        let (Some(wa), Some(wb), Some(wc)) = (self.world_points.get(a), self.world_points.get(b), self.world_points.get(c))
+        let (Some(wa), Some(wb), Some(wc)) =
+            (self.world_points.get(a), self.world_points.get(b), self.world_points.get(c))
         else {
             return;
         };

@@ -87,12 +87,12 @@ pub struct RansacOptions {
     /// Reject hopeless models early with the SPRT (the exact MSAC bail-out is always on).
     /// Default: true.
     pub early_rejection: bool,
-    /// Levenberg-Marquardt iterations of each local optimization. Default: 8.
+    /// Levenberg-Marquardt iterations of each local optimization. Default: 4.
     pub lo_iterations: u32,
     /// Rounds of local optimization per new best model (each re-collects the inliers).
-    /// Default: 3.
+    /// Default: 2.
     pub lo_rounds: u32,
-    /// Levenberg-Marquardt iterations of the final refinement. Default: 30.
+    /// Levenberg-Marquardt iterations of the final refinement. Default: 20.
     pub final_iterations: u32,
 }
 
@@ -111,9 +111,9 @@ impl Default for RansacOptions {
             final_refinement: true,
             deadline: None,
             early_rejection: true,
-            lo_iterations: 8,
-            lo_rounds: 3,
-            final_iterations: 30,
+            lo_iterations: 4,
+            lo_rounds: 2,
+            final_iterations: 20,
         }
     }
 }
@@ -185,6 +185,8 @@ pub struct RansacStats {
     pub models: u32,
     /// Models rejected by the SPRT before all points were seen.
     pub sprt_rejections: u32,
+    /// Residuals evaluated in scoring (the loop's main cost, in point evaluations).
+    pub residuals_evaluated: u64,
     /// Iterations the adaptive rule asked for at the end (capped to `max_iterations`).
     pub required_iterations: u32,
     /// Why sampling stopped.
@@ -230,6 +232,18 @@ pub fn required_iterations(inlier_probability: f64, confidence: f64, sample_size
     }
     let k = ((1.0 - confidence).ln() / denominator).ceil();
     if k >= u32::MAX as f64 { u32::MAX } else { k.max(1.0) as u32 }
+}
+
+/// The smallest inlier probability for which `max_iterations` minimal samples still reach
+/// `confidence` (the inverse of [`required_iterations`]): `(1 - (1 - confidence)^(1/k))^(1/s)`.
+/// 0 when no such ratio exists (confidence outside (0, 1), no iterations).
+pub fn min_detectable_inlier_ratio(confidence: f64, max_iterations: u32, sample_size: u32) -> f64 {
+    if !(confidence > 0.0 && confidence < 1.0) || max_iterations == 0 || sample_size == 0 {
+        return 0.0;
+    }
+    // 1 - (1 - c)^(1/k), computed as -expm1(ln(1 - c) / k) for precision.
+    let p_good = -((-confidence).ln_1p() / max_iterations as f64).exp_m1();
+    p_good.powf(1.0 / sample_size as f64)
 }
 
 /// Buffers of the loop, allocated once.
@@ -294,10 +308,17 @@ impl Sprt {
 
 enum Evaluation {
     Scored(Score),
-    /// Could not beat the best (exact bail-out).
-    Hopeless,
+    /// Could not beat the best (exact bail-out) after `tested` points of which `consistent`
+    /// were inliers.
+    Hopeless {
+        tested: u32,
+        consistent: u32,
+    },
     /// Rejected by the SPRT after `tested` points of which `consistent` were inliers.
-    SprtRejected { tested: u32, consistent: u32 },
+    SprtRejected {
+        tested: u32,
+        consistent: u32,
+    },
 }
 
 fn evaluate<E: Estimator>(
@@ -309,6 +330,7 @@ fn evaluate<E: Estimator>(
     order: &[u32],
     start: usize,
     sampler: &AliasSampler,
+    evaluated: &mut u64,
 ) -> Evaluation {
     let (head, tail) = order.split_at(start.min(order.len()));
     let mut cost = 0.0;
@@ -334,12 +356,15 @@ fn evaluate<E: Estimator>(
             likelihood_ratio *= outlier_factor;
         }
         if cost >= bound {
-            return Evaluation::Hopeless;
+            *evaluated += tested as u64;
+            return Evaluation::Hopeless { tested, consistent: num_inliers };
         }
         if likelihood_ratio > SPRT_DECISION_THRESHOLD {
+            *evaluated += tested as u64;
             return Evaluation::SprtRejected { tested, consistent: num_inliers };
         }
     }
+    *evaluated += tested as u64;
     Evaluation::Scored(Score { cost, num_inliers, inlier_mass })
 }
 
@@ -422,11 +447,22 @@ pub fn run<E: Estimator>(
         lo_runs: 0,
         models: 0,
         sprt_rejections: 0,
+        residuals_evaluated: 0,
         required_iterations: opts.max_iterations,
         stopped_by: StopReason::MaxIterations,
     };
     let mut best: Option<(E::Model, Score)> = None;
-    let mut sprt = Sprt { epsilon: 0.0, delta: Sprt::INITIAL_DELTA, tested: 0.0, consistent: 0.0 };
+    // The SPRT needs the inlier ratio of a good model before one is found. With uniform
+    // sampling no ratio below `min_detectable_inlier_ratio` can be found within the budget
+    // anyway, so half of it is a safe lower bound: it lets the test reject junk models from
+    // the first iteration instead of scoring them on every point. With weights the inlier
+    // *count* ratio can be far lower than the sampling probability, so there is no floor.
+    let epsilon_floor = if sampler.is_uniform() {
+        0.5 * min_detectable_inlier_ratio(opts.confidence, opts.max_iterations, s as u32)
+    } else {
+        0.0
+    };
+    let mut sprt = Sprt { epsilon: epsilon_floor, delta: Sprt::INITIAL_DELTA, tested: 0.0, consistent: 0.0 };
     let mut required = opts.max_iterations;
     let mut sample_buf = [0u32; 16];
     let mut models: FixedVec<E::Model, MAX_MODELS_PER_SAMPLE> = FixedVec::new();
@@ -460,8 +496,18 @@ pub fn run<E: Estimator>(
             stats.models += 1;
             let bound = best.as_ref().map_or(f64::INFINITY, |(_, b)| b.cost);
             let test = (opts.early_rejection && sprt.active()).then_some(&sprt);
-            match evaluate(estimator, model, threshold2, bound, test, &workspace.order, start, sampler) {
-                Evaluation::Hopeless => {}
+            match evaluate(
+                estimator,
+                model,
+                threshold2,
+                bound,
+                test,
+                &workspace.order,
+                start,
+                sampler,
+                &mut stats.residuals_evaluated,
+            ) {
+                Evaluation::Hopeless { tested, consistent } => sprt.record_rejection(tested, consistent),
                 Evaluation::SprtRejected { tested, consistent } => {
                     stats.sprt_rejections += 1;
                     sprt.record_rejection(tested, consistent);
@@ -470,9 +516,18 @@ pub fn run<E: Estimator>(
                     let mut candidate = (model.clone(), score);
                     if opts.local_optimization {
                         stats.lo_runs += 1;
-                        candidate = local_optimize(estimator, candidate, threshold2, n, workspace, sampler, opts);
+                        candidate = local_optimize(
+                            estimator,
+                            candidate,
+                            threshold2,
+                            n,
+                            workspace,
+                            sampler,
+                            opts,
+                            &mut stats.residuals_evaluated,
+                        );
                     }
-                    sprt.epsilon = candidate.1.num_inliers as f64 / n as f64;
+                    sprt.epsilon = (candidate.1.num_inliers as f64 / n as f64).max(epsilon_floor);
                     required = required_iterations(candidate.1.inlier_mass, opts.confidence, s as u32)
                         .min(opts.max_iterations);
                     best = Some(candidate);
@@ -489,9 +544,17 @@ pub fn run<E: Estimator>(
         collect_inliers(estimator, &best.0, threshold2, n, &mut workspace.inliers);
         if workspace.inliers.len() >= s {
             if let Some(refined) = estimator.refine(&best.0, &workspace.inliers, RefineStage::Final) {
-                if let Evaluation::Scored(score) =
-                    evaluate(estimator, &refined, threshold2, f64::INFINITY, None, &workspace.order, 0, sampler)
-                {
+                if let Evaluation::Scored(score) = evaluate(
+                    estimator,
+                    &refined,
+                    threshold2,
+                    f64::INFINITY,
+                    None,
+                    &workspace.order,
+                    0,
+                    sampler,
+                    &mut stats.residuals_evaluated,
+                ) {
                     if score.cost <= best.1.cost {
                         best = (refined, score);
                     }
@@ -515,6 +578,7 @@ fn local_optimize<E: Estimator>(
     workspace: &mut ConsensusWorkspace,
     sampler: &AliasSampler,
     opts: &RansacOptions,
+    evaluated: &mut u64,
 ) -> (E::Model, Score) {
     for _ in 0..opts.lo_rounds {
         collect_inliers(estimator, &current.0, threshold2, n, &mut workspace.inliers);
@@ -522,7 +586,7 @@ fn local_optimize<E: Estimator>(
             break;
         }
         let Some(refined) = estimator.refine(&current.0, &workspace.inliers, RefineStage::Local) else { break };
-        match evaluate(estimator, &refined, threshold2, current.1.cost, None, &workspace.order, 0, sampler) {
+        match evaluate(estimator, &refined, threshold2, current.1.cost, None, &workspace.order, 0, sampler, evaluated) {
             Evaluation::Scored(score) if score.cost < current.1.cost => current = (refined, score),
             _ => break,
         }
@@ -553,6 +617,18 @@ mod tests {
             assert!(r <= last);
             last = r;
         }
+    }
+
+    #[test]
+    fn min_detectable_ratio_inverts_required_iterations() {
+        for &(conf, k) in &[(0.9999, 10_000u32), (0.99, 100), (0.5, 7)] {
+            let eps = min_detectable_inlier_ratio(conf, k, 3);
+            assert!(required_iterations(eps * 1.001, conf, 3) <= k);
+            assert!(required_iterations(eps * 0.999, conf, 3) >= k);
+        }
+        assert!((min_detectable_inlier_ratio(0.9999, 10_000, 3) - 0.0973).abs() < 1e-3);
+        assert_eq!(min_detectable_inlier_ratio(1.0, 10, 3), 0.0);
+        assert_eq!(min_detectable_inlier_ratio(0.9, 0, 3), 0.0);
     }
 
     /// A mock estimator: 1D location estimation. A sample of one value is the model; the

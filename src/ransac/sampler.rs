@@ -87,7 +87,12 @@ impl AliasSampler {
     /// the weight is finite and positive, else zero (zero, negative and NaN weights never
     /// draw; `None` means uniform). If no valid item has a positive weight, the valid items
     /// are drawn uniformly. Allocation-free.
-    pub fn rebuild(&mut self, len: usize, weights: Option<&[f64]>, valid: impl Fn(usize) -> bool) -> Result<(), SamplerError> {
+    pub fn rebuild(
+        &mut self,
+        len: usize,
+        weights: Option<&[f64]>,
+        valid: impl Fn(usize) -> bool,
+    ) -> Result<(), SamplerError> {
         if len > self.capacity() {
             return Err(SamplerError::CapacityExceeded);
         }
@@ -111,11 +116,7 @@ impl AliasSampler {
         }
         let use_uniform = !(max_weight > 0.0);
         let weight = |i: usize| -> f64 {
-            if use_uniform {
-                if valid(i) { 1.0 } else { 0.0 }
-            } else {
-                sanitized(i) / max_weight
-            }
+            if use_uniform { if valid(i) { 1.0 } else { 0.0 } } else { sanitized(i) / max_weight }
         };
         let mut total = 0.0;
         let mut positive = 0;
