@@ -121,7 +121,7 @@ pub enum CameraError {
     /// The parameter count does not match the model.
     #[error("camera model {model} takes {expected} parameters, got {got}")]
     ParamCount {
-        /// The model's COLMAP name.
+        /// The model's name.
         model: &'static str,
         /// Parameters the model takes.
         expected: usize,
