@@ -1,0 +1,917 @@
+//! The static world: a grid of city blocks (built blocks with facades, sidewalks, poles,
+//! signs and traffic lights; park blocks with a terrain verge and tree rows), the streets
+//! between them, the facade modules (some repeated: perceptual aliasing), the parked cars
+//! and pedestrians of each capture, and the feature landmarks on all surfaces.
+//!
+//! Frame: `x` east, `y` north, `z` up, metres. Street centre lines lie at `x = i * pitch`
+//! and `y = j * pitch`; block cell `(bi, bj)` spans `[bi * pitch, (bi + 1) * pitch]` in x
+//! (the block itself, `block_size` wide, is centred in it, with half a street around).
+
+use glam::{DVec2, DVec3};
+use semloc::rng::SplitMix64;
+
+use super::scene::{Primitive, Scene, Shape};
+
+/// Cityscapes trainIds used by the world.
+pub mod class {
+    /// road
+    pub const ROAD: u8 = 0;
+    /// sidewalk
+    pub const SIDEWALK: u8 = 1;
+    /// building
+    pub const BUILDING: u8 = 2;
+    /// pole
+    pub const POLE: u8 = 5;
+    /// traffic light
+    pub const TRAFFIC_LIGHT: u8 = 6;
+    /// traffic sign
+    pub const TRAFFIC_SIGN: u8 = 7;
+    /// vegetation
+    pub const VEGETATION: u8 = 8;
+    /// terrain
+    pub const TERRAIN: u8 = 9;
+    /// sky
+    pub const SKY: u8 = 10;
+    /// person
+    pub const PERSON: u8 = 11;
+    /// car
+    pub const CAR: u8 = 13;
+}
+
+/// Parameters of the world layout and its feature densities.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorldConfig {
+    /// Blocks spanned by the route in x (the world adds one ring of blocks around).
+    pub route_blocks_x: u32,
+    /// Blocks spanned by the route in y.
+    pub route_blocks_y: u32,
+    /// Side of a block in metres.
+    pub block_size: f64,
+    /// Half-width of the roadway (kerb to kerb / 2, parking lanes included), metres.
+    pub road_half_width: f64,
+    /// Sidewalk (or verge) width, metres.
+    pub sidewalk_width: f64,
+    /// Probability that a block without an aliased module is a park.
+    pub park_fraction: f64,
+    /// Feature density on facades, landmarks per square metre.
+    pub facade_density: f64,
+    /// Number of aliased facade modules (each repeated at `alias_copies` places).
+    pub alias_groups: u32,
+    /// Places per aliased module.
+    pub alias_copies: u32,
+    /// Width and height of an aliased module, metres.
+    pub alias_size: [f64; 2],
+}
+
+impl WorldConfig {
+    /// Distance between neighbouring street centre lines.
+    pub fn pitch(&self) -> f64 {
+        self.block_size + 2.0 * self.street_half_width()
+    }
+
+    /// Half-width of a street (road plus one sidewalk).
+    pub fn street_half_width(&self) -> f64 {
+        self.road_half_width + self.sidewalk_width
+    }
+}
+
+/// What a block is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BlockKind {
+    /// Buildings on all four sides, sidewalks, street furniture.
+    Built,
+    /// Terrain with tree rows along a verge.
+    Park,
+}
+
+/// A block side: `0` south (faces -y), `1` north (+y), `2` west (-x), `3` east (+x).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct SideRef {
+    /// Block cell x index.
+    pub bi: i32,
+    /// Block cell y index.
+    pub bj: i32,
+    /// Side index.
+    pub side: u8,
+}
+
+/// Where an aliased module was placed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AliasPlacement {
+    /// Module group.
+    pub group: u32,
+    /// The side it stands on.
+    pub side: SideRef,
+    /// The kind of block around it.
+    pub kind: BlockKind,
+    /// Centre of the module's facade on the ground.
+    pub center: DVec2,
+}
+
+/// Who owns a landmark: the static world, or the dynamic objects of one capture.
+pub const SET_STATIC: u8 = 0;
+/// The database capture's dynamic objects.
+pub const SET_DATABASE: u8 = 1;
+/// The dynamic objects of query condition `c` are in set `SET_QUERY_BASE + c`.
+pub const SET_QUERY_BASE: u8 = 2;
+
+/// A feature landmark on a surface.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Landmark {
+    /// World position.
+    pub pos: DVec3,
+    /// Outward surface normal (unit).
+    pub normal: DVec3,
+    /// Cityscapes trainId of its surface.
+    pub class: u8,
+    /// Owner set ([`SET_STATIC`], [`SET_DATABASE`], `SET_QUERY_BASE + c`).
+    pub set: u8,
+    /// Whether the landmark belongs to an aliased module (its appearance repeats).
+    pub aliased: bool,
+    /// Appearance key: descriptor and visual word derive from it. Copies of an aliased
+    /// module share keys.
+    pub key: u64,
+    /// Reference detection range in metres (the SIFT scale at which it is found).
+    pub range: f32,
+}
+
+/// The generated world.
+pub struct World {
+    /// Its parameters.
+    pub config: WorldConfig,
+    /// Block cells `(bi, bj)` for `bi in -1..=route_blocks_x`, row-major from `(-1, -1)`.
+    pub blocks: Vec<BlockKind>,
+    /// Static primitives (buildings, poles, signs, trees).
+    pub static_primitives: Vec<Primitive>,
+    /// Dynamic primitives (cars, people) per set (index = set id; set 0 is empty).
+    pub dynamic_primitives: Vec<Vec<Primitive>>,
+    /// All landmarks.
+    pub landmarks: Vec<Landmark>,
+    /// Aliased module placements.
+    pub aliases: Vec<AliasPlacement>,
+    /// Route street segments as node pairs `((i0, j0), (i1, j1))` with `i0 <= i1, j0 <= j1`.
+    pub route_edges: Vec<((i32, i32), (i32, i32))>,
+}
+
+/// Deterministic 64-bit hash of two values.
+pub fn mix(a: u64, b: u64) -> u64 {
+    SplitMix64::for_stream(a, b).next_u64()
+}
+
+fn uniform(rng: &mut SplitMix64, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.next_f64()
+}
+
+impl World {
+    /// The block kind of cell `(bi, bj)`, `None` outside the world.
+    pub fn block(&self, bi: i32, bj: i32) -> Option<BlockKind> {
+        let nx = self.config.route_blocks_x as i32 + 2;
+        let ny = self.config.route_blocks_y as i32 + 2;
+        let (x, y) = (bi + 1, bj + 1);
+        if x < 0 || y < 0 || x >= nx || y >= ny {
+            return None;
+        }
+        self.blocks.get((y * nx + x) as usize).copied()
+    }
+
+    /// World extent on the ground `(min, max)`.
+    pub fn extent(&self) -> (DVec2, DVec2) {
+        let p = self.config.pitch();
+        (
+            DVec2::splat(-p),
+            DVec2::new(
+                f64::from(self.config.route_blocks_x + 1) * p,
+                f64::from(self.config.route_blocks_y + 1) * p,
+            ),
+        )
+    }
+
+    /// The class of the ground at `(x, y)`: road, sidewalk (built blocks) or terrain.
+    pub fn ground_class(&self, x: f64, y: f64) -> u8 {
+        let p = self.config.pitch();
+        let bi = (x / p).floor();
+        let bj = (y / p).floor();
+        let Some(kind) = self.block(bi as i32, bj as i32) else {
+            return class::TERRAIN;
+        };
+        let lx = x - bi * p;
+        let ly = y - bj * p;
+        let d = lx.min(p - lx).min(ly).min(p - ly);
+        if d < self.config.road_half_width {
+            class::ROAD
+        } else if kind == BlockKind::Built && d < self.config.street_half_width() + 0.5 {
+            class::SIDEWALK
+        } else {
+            class::TERRAIN
+        }
+    }
+
+    /// The scene of one capture: static primitives plus the dynamic objects of `set`.
+    pub fn scene(&self, set: u8) -> Scene {
+        let mut prims = self.static_primitives.clone();
+        if let Some(d) = self.dynamic_primitives.get(usize::from(set)) {
+            prims.extend_from_slice(d);
+        }
+        Scene::new(prims, 8.0)
+    }
+}
+
+/// The geometry of one block side.
+struct SideFrame {
+    /// Start and end of the side line on the ground (left to right seen from the street).
+    start: DVec2,
+    /// Unit direction along the side, left to right seen from the street.
+    along: DVec2,
+    /// Outward normal (towards the street).
+    normal: DVec2,
+    /// Length.
+    length: f64,
+}
+
+fn side_frame(cfg: &WorldConfig, s: SideRef) -> SideFrame {
+    let p = cfg.pitch();
+    let h = cfg.street_half_width();
+    let x0 = f64::from(s.bi) * p + h;
+    let x1 = f64::from(s.bi + 1) * p - h;
+    let y0 = f64::from(s.bj) * p + h;
+    let y1 = f64::from(s.bj + 1) * p - h;
+    // Seen from the street, facing the side, `along` points to the viewer's right.
+    let (start, along, normal) = match s.side {
+        0 => (DVec2::new(x0, y0), DVec2::X, -DVec2::Y),
+        1 => (DVec2::new(x1, y1), -DVec2::X, DVec2::Y),
+        2 => (DVec2::new(x0, y1), -DVec2::Y, -DVec2::X),
+        _ => (DVec2::new(x1, y0), DVec2::Y, DVec2::X),
+    };
+    SideFrame {
+        start,
+        along,
+        normal,
+        length: cfg.block_size,
+    }
+}
+
+/// The street segment a side faces, as a sorted node pair.
+fn side_street(s: SideRef) -> ((i32, i32), (i32, i32)) {
+    match s.side {
+        0 => ((s.bi, s.bj), (s.bi + 1, s.bj)),
+        1 => ((s.bi, s.bj + 1), (s.bi + 1, s.bj + 1)),
+        2 => ((s.bi, s.bj), (s.bi, s.bj + 1)),
+        _ => ((s.bi + 1, s.bj), (s.bi + 1, s.bj + 1)),
+    }
+}
+
+fn axis_box(a: DVec2, b: DVec2, z0: f64, z1: f64) -> Shape {
+    Shape::Box {
+        min: DVec3::new(a.x.min(b.x), a.y.min(b.y), z0),
+        max: DVec3::new(a.x.max(b.x), a.y.max(b.y), z1),
+    }
+}
+
+/// Builds landmarks and primitives.
+struct Builder<'a> {
+    cfg: &'a WorldConfig,
+    seed: u64,
+    prims: Vec<Primitive>,
+    dynamic: Vec<Vec<Primitive>>,
+    landmarks: Vec<Landmark>,
+}
+
+impl Builder<'_> {
+    fn landmark(&mut self, pos: DVec3, normal: DVec3, class: u8, set: u8, key: u64, range: f32, aliased: bool) {
+        self.landmarks.push(Landmark {
+            pos,
+            normal,
+            class,
+            set,
+            aliased,
+            key,
+            range,
+        });
+    }
+
+    /// Facade module: points on the face `origin + u * along + v * up`, `u in [0, w]`,
+    /// `v in [0.3, h]`, laid out from `module_key` alone (so copies are identical).
+    #[allow(clippy::too_many_arguments)]
+    fn facade(&mut self, origin: DVec2, along: DVec2, normal: DVec2, w: f64, h: f64, module_key: u64, aliased: bool) {
+        let mut rng = SplitMix64::new(mix(module_key, 0xFACADE));
+        let count = (w * h * self.cfg.facade_density).round() as usize;
+        // Windows: a regular grid of openings whose corners attract features, plus texture.
+        let win_dx = uniform(&mut rng, 2.5, 4.0);
+        let win_dz = uniform(&mut rng, 2.8, 3.6);
+        let n = DVec3::new(normal.x, normal.y, 0.0);
+        for k in 0..count {
+            let (u, v) = if rng.next_f64() < 0.5 {
+                let cols = (w / win_dx).floor().max(1.0);
+                let rows = ((h - 1.0) / win_dz).floor().max(1.0);
+                let c = f64::from(rng.below(cols as u32));
+                let r = f64::from(rng.below(rows as u32));
+                let corner_u = if rng.next_f64() < 0.5 { 0.3 } else { win_dx - 0.3 };
+                let corner_v = if rng.next_f64() < 0.5 { 0.8 } else { win_dz - 0.6 };
+                (
+                    (c * win_dx + corner_u + 0.05 * rng.normal()).clamp(0.05, w - 0.05),
+                    (r * win_dz + corner_v + 0.05 * rng.normal()).clamp(0.3, h - 0.05),
+                )
+            } else {
+                (uniform(&mut rng, 0.05, w - 0.05), uniform(&mut rng, 0.3, h - 0.05))
+            };
+            let g = origin + along * u;
+            let range = uniform(&mut rng, 18.0, 50.0) as f32;
+            self.landmark(
+                DVec3::new(g.x, g.y, v),
+                n,
+                class::BUILDING,
+                SET_STATIC,
+                mix(module_key, k as u64),
+                range,
+                aliased,
+            );
+        }
+    }
+
+    /// A building box whose street face spans `[a, a + w * along]`, `depth` metres deep.
+    fn building(&mut self, f: &SideFrame, u0: f64, w: f64, depth: f64, h: f64, module_key: u64, aliased: bool) {
+        let a = f.start + f.along * u0;
+        let b = a + f.along * w - f.normal * depth;
+        self.prims.push(Primitive {
+            shape: axis_box(a, b, 0.0, h),
+            class: class::BUILDING,
+        });
+        self.facade(a, f.along, f.normal, w, h, module_key, aliased);
+    }
+
+    fn cylinder_points(
+        &mut self,
+        center: DVec2,
+        radius: f64,
+        z0: f64,
+        z1: f64,
+        count: usize,
+        class: u8,
+        set: u8,
+        key: u64,
+        range: [f64; 2],
+    ) {
+        let mut rng = SplitMix64::new(mix(key, 0xC1));
+        for k in 0..count {
+            let a = std::f64::consts::TAU * rng.next_f64();
+            let n = DVec3::new(a.cos(), a.sin(), 0.0);
+            let pos = DVec3::new(center.x, center.y, uniform(&mut rng, z0, z1)) + n * radius;
+            let r = uniform(&mut rng, range[0], range[1]) as f32;
+            self.landmark(pos, n, class, set, mix(key, k as u64), r, false);
+        }
+    }
+
+    fn pole(&mut self, at: DVec2, h: f64, key: u64) {
+        self.prims.push(Primitive {
+            shape: Shape::Cylinder {
+                center: at,
+                radius: 0.12,
+                z0: 0.0,
+                z1: h,
+            },
+            class: class::POLE,
+        });
+        self.cylinder_points(
+            at,
+            0.12,
+            0.5,
+            h,
+            (h * 1.2) as usize,
+            class::POLE,
+            SET_STATIC,
+            key,
+            [10.0, 35.0],
+        );
+    }
+
+    /// A thin panel facing `facing` (a unit axis direction on the ground).
+    fn panel(
+        &mut self,
+        center: DVec2,
+        facing: DVec2,
+        half_w: f64,
+        z0: f64,
+        z1: f64,
+        class_id: u8,
+        count: usize,
+        key: u64,
+    ) {
+        let side = DVec2::new(-facing.y, facing.x);
+        let a = center - side * half_w - facing * 0.05;
+        let b = center + side * half_w + facing * 0.05;
+        self.prims.push(Primitive {
+            shape: axis_box(a, b, z0, z1),
+            class: class_id,
+        });
+        let mut rng = SplitMix64::new(mix(key, 0xA1));
+        for k in 0..count {
+            let s = if k % 2 == 0 { 1.0 } else { -1.0 };
+            let g = center + facing * (0.05 * s) + side * uniform(&mut rng, -half_w, half_w);
+            let pos = DVec3::new(g.x, g.y, uniform(&mut rng, z0, z1));
+            let n = DVec3::new(facing.x * s, facing.y * s, 0.0);
+            let range = uniform(&mut rng, 10.0, 35.0) as f32;
+            self.landmark(pos, n, class_id, SET_STATIC, mix(key, k as u64), range, false);
+        }
+    }
+
+    fn tree(&mut self, at: DVec2, key: u64) {
+        let mut rng = SplitMix64::new(mix(key, 0x7EE));
+        let crown_r = uniform(&mut rng, 1.8, 2.8);
+        let crown_z0 = uniform(&mut rng, 2.2, 2.8);
+        let crown_z1 = crown_z0 + uniform(&mut rng, 3.5, 5.5);
+        self.prims.push(Primitive {
+            shape: Shape::Cylinder {
+                center: at,
+                radius: 0.2,
+                z0: 0.0,
+                z1: crown_z0,
+            },
+            class: class::VEGETATION,
+        });
+        self.prims.push(Primitive {
+            shape: Shape::Cylinder {
+                center: at,
+                radius: crown_r,
+                z0: crown_z0,
+                z1: crown_z1,
+            },
+            class: class::VEGETATION,
+        });
+        let area = std::f64::consts::TAU * crown_r * (crown_z1 - crown_z0);
+        self.cylinder_points(
+            at,
+            crown_r,
+            crown_z0 + 0.05,
+            crown_z1 - 0.05,
+            (area * 0.6) as usize,
+            class::VEGETATION,
+            SET_STATIC,
+            mix(key, 1),
+            [15.0, 40.0],
+        );
+        self.cylinder_points(
+            at,
+            0.2,
+            0.3,
+            crown_z0 - 0.1,
+            3,
+            class::VEGETATION,
+            SET_STATIC,
+            mix(key, 2),
+            [8.0, 25.0],
+        );
+    }
+
+    /// Ground features in the rectangle spanned by `a + u * along + v * normal`.
+    fn ground_points(
+        &mut self,
+        a: DVec2,
+        along: DVec2,
+        normal: DVec2,
+        len: f64,
+        v0: f64,
+        v1: f64,
+        density: f64,
+        class_id: u8,
+        key: u64,
+    ) {
+        let mut rng = SplitMix64::new(mix(key, 0x6D));
+        let count = (len * (v1 - v0).abs() * density).round() as usize;
+        for k in 0..count {
+            let g = a + along * uniform(&mut rng, 0.0, len) + normal * uniform(&mut rng, v0, v1);
+            let range = uniform(&mut rng, 8.0, 25.0) as f32;
+            self.landmark(
+                DVec3::new(g.x, g.y, 0.0),
+                DVec3::Z,
+                class_id,
+                SET_STATIC,
+                mix(key, k as u64),
+                range,
+                false,
+            );
+        }
+    }
+
+    /// Cars parked along a side, and people on its sidewalk, for capture `set`.
+    fn dynamic_objects(&mut self, f: &SideFrame, kind: BlockKind, set: u8, key: u64) {
+        let mut rng = SplitMix64::new(mix(key, u64::from(set)));
+        let kerb = f.start + f.normal * self.cfg.sidewalk_width;
+        let mut u = uniform(&mut rng, 0.5, 4.0);
+        while u + 4.4 < f.length {
+            if rng.next_f64() < 0.4 {
+                let c = kerb + f.along * (u + 2.2) + f.normal * 1.0;
+                let half = f.along.abs() * 2.2 + f.normal.abs() * 0.9;
+                let shape = axis_box(c - half, c + half, 0.0, 1.5);
+                let prim = Primitive {
+                    shape,
+                    class: class::CAR,
+                };
+                self.dynamic[usize::from(set)].push(prim);
+                let car_key = mix(key, mix(u64::from(set), u.to_bits()));
+                let mut r2 = SplitMix64::new(car_key);
+                // Features on the street-facing side, both ends and the roof edge.
+                for k in 0..28u64 {
+                    let (pos, n) = match k % 4 {
+                        0 | 1 => {
+                            let g = c + f.normal * 0.9 + f.along * uniform(&mut r2, -2.2, 2.2);
+                            (
+                                DVec3::new(g.x, g.y, uniform(&mut r2, 0.3, 1.45)),
+                                DVec3::new(f.normal.x, f.normal.y, 0.0),
+                            )
+                        }
+                        2 => {
+                            let s = if r2.next_f64() < 0.5 { 1.0 } else { -1.0 };
+                            let g = c + f.along * (2.2 * s) + f.normal * uniform(&mut r2, -0.9, 0.9);
+                            (
+                                DVec3::new(g.x, g.y, uniform(&mut r2, 0.3, 1.45)),
+                                DVec3::new(f.along.x * s, f.along.y * s, 0.0),
+                            )
+                        }
+                        _ => {
+                            let g = c + f.along * uniform(&mut r2, -2.2, 2.2) + f.normal * uniform(&mut r2, -0.9, 0.9);
+                            (DVec3::new(g.x, g.y, 1.5), DVec3::Z)
+                        }
+                    };
+                    let range = uniform(&mut r2, 10.0, 30.0) as f32;
+                    self.landmark(pos, n, class::CAR, set, mix(car_key, k), range, false);
+                }
+            }
+            u += uniform(&mut rng, 5.5, 8.0);
+        }
+        if kind == BlockKind::Built {
+            let mut u = uniform(&mut rng, 0.0, 10.0);
+            while u < f.length {
+                let at = f.start + f.along * u + f.normal * uniform(&mut rng, 0.5, self.cfg.sidewalk_width - 0.5);
+                let person = Primitive {
+                    shape: Shape::Cylinder {
+                        center: at,
+                        radius: 0.3,
+                        z0: 0.0,
+                        z1: 1.75,
+                    },
+                    class: class::PERSON,
+                };
+                self.dynamic[usize::from(set)].push(person);
+                let pk = mix(key, mix(u64::from(set) + 100, u.to_bits()));
+                self.cylinder_points(at, 0.3, 0.2, 1.7, 6, class::PERSON, set, pk, [8.0, 25.0]);
+                u += uniform(&mut rng, 8.0, 30.0);
+            }
+        }
+    }
+}
+
+/// Generates the world. `sets` is the number of landmark sets (2 + query conditions).
+pub fn build_world(cfg: &WorldConfig, seed: u64, route_edges: &[((i32, i32), (i32, i32))], sets: u8) -> World {
+    let nbx = cfg.route_blocks_x as i32 + 2;
+    let nby = cfg.route_blocks_y as i32 + 2;
+    let mut rng = SplitMix64::new(mix(seed, 0xB10C));
+    let mut kinds: Vec<Option<BlockKind>> = vec![None; (nbx * nby) as usize];
+    let block_index = |bi: i32, bj: i32| ((bj + 1) * nbx + (bi + 1)) as usize;
+
+    // Aliased modules: each group on `alias_copies` route-facing sides of distinct blocks,
+    // alternating built and park surroundings.
+    let mut candidates: Vec<SideRef> = Vec::new();
+    for bj in -1..=cfg.route_blocks_y as i32 {
+        for bi in -1..=cfg.route_blocks_x as i32 {
+            for side in 0..4u8 {
+                let s = SideRef { bi, bj, side };
+                if route_edges.contains(&side_street(s)) {
+                    candidates.push(s);
+                }
+            }
+        }
+    }
+    for i in (1..candidates.len()).rev() {
+        let j = rng.below(i as u32 + 1) as usize;
+        candidates.swap(i, j);
+    }
+    let mut aliases = Vec::new();
+    let mut used_blocks: Vec<(i32, i32)> = Vec::new();
+    // Copies stand on distinct blocks and distinct streets (never two in one view).
+    let mut used_streets = Vec::new();
+    for group in 0..cfg.alias_groups {
+        let mut copy = 0u32;
+        for s in candidates.iter() {
+            if copy == cfg.alias_copies {
+                break;
+            }
+            if used_blocks.contains(&(s.bi, s.bj)) || used_streets.contains(&side_street(*s)) {
+                continue;
+            }
+            used_blocks.push((s.bi, s.bj));
+            used_streets.push(side_street(*s));
+            let kind = if copy % 2 == 0 {
+                BlockKind::Built
+            } else {
+                BlockKind::Park
+            };
+            kinds[block_index(s.bi, s.bj)] = Some(kind);
+            let f = side_frame(cfg, *s);
+            let center = f.start + f.along * (0.5 * f.length);
+            aliases.push(AliasPlacement {
+                group,
+                side: *s,
+                kind,
+                center,
+            });
+            copy += 1;
+        }
+    }
+    let blocks: Vec<BlockKind> = kinds
+        .into_iter()
+        .map(|k| {
+            k.unwrap_or_else(|| {
+                if rng.next_f64() < cfg.park_fraction {
+                    BlockKind::Park
+                } else {
+                    BlockKind::Built
+                }
+            })
+        })
+        .collect();
+
+    let mut b = Builder {
+        cfg,
+        seed,
+        prims: Vec::new(),
+        dynamic: vec![Vec::new(); usize::from(sets)],
+        landmarks: Vec::new(),
+    };
+    let [alias_w, alias_h] = cfg.alias_size;
+    for bj in -1..=cfg.route_blocks_y as i32 {
+        for bi in -1..=cfg.route_blocks_x as i32 {
+            let kind = blocks[block_index(bi, bj)];
+            let block_key = mix(b.seed, mix(bi as u64, bj as u64));
+            let mut brng = SplitMix64::new(block_key);
+            // Depths of the south and north rows' corner buildings, so the west and east
+            // rows close the corners.
+            let mut corner_depth = [[0.0f64; 2]; 2];
+            for side in 0..4u8 {
+                let sref = SideRef { bi, bj, side };
+                let f = side_frame(cfg, sref);
+                let side_key = mix(block_key, u64::from(side));
+                let alias = aliases.iter().find(|a| a.side == sref).copied();
+                let (u_lo, u_hi) = if side < 2 {
+                    (0.0, f.length)
+                } else {
+                    // West side runs from the north row to the south row, east side the other way.
+                    let (d_start, d_end) = if side == 2 {
+                        (corner_depth[1][1], corner_depth[0][0])
+                    } else {
+                        (corner_depth[0][1], corner_depth[1][0])
+                    };
+                    (d_start, f.length - d_end)
+                };
+                let alias_span = alias.map(|_| (0.5 * (f.length - alias_w), 0.5 * (f.length + alias_w)));
+                if let (Some(a), Some((a0, _))) = (alias, alias_span) {
+                    let depth = 10.0;
+                    b.building(
+                        &f,
+                        a0,
+                        alias_w,
+                        depth,
+                        alias_h,
+                        mix(0xA11A5, u64::from(a.group) + mix(seed, 1)),
+                        true,
+                    );
+                }
+                match kind {
+                    BlockKind::Built => {
+                        // Facade segments between u_lo and u_hi, skipping the aliased module.
+                        let spans: Vec<(f64, f64)> = match alias_span {
+                            Some((a0, a1)) => vec![(u_lo, a0), (a1, u_hi)],
+                            None => vec![(u_lo, u_hi)],
+                        };
+                        for (si, (s0, s1)) in spans.into_iter().enumerate() {
+                            let mut u = s0;
+                            let mut seg = 0u64;
+                            while s1 - u > 0.5 {
+                                let mut w = uniform(&mut brng, 8.0, 18.0);
+                                if s1 - u - w < 6.0 {
+                                    w = s1 - u;
+                                }
+                                let depth = uniform(&mut brng, 10.0, 16.0);
+                                let h = uniform(&mut brng, 8.0, 22.0);
+                                let module_key = mix(side_key, si as u64 * 1000 + seg);
+                                b.building(&f, u, w, depth, h, module_key, false);
+                                if side < 2 && u <= 1e-9 {
+                                    corner_depth[usize::from(side)][0] = depth;
+                                    let end_origin = f.start - f.normal * depth;
+                                    b.facade(end_origin, f.normal, -f.along, depth, h, mix(module_key, 77), false);
+                                }
+                                if side < 2 && (u + w - f.length).abs() < 1e-6 {
+                                    corner_depth[usize::from(side)][1] = depth;
+                                    let end_origin = f.start + f.along * f.length;
+                                    b.facade(end_origin, -f.normal, f.along, depth, h, mix(module_key, 78), false);
+                                }
+                                u += w;
+                                seg += 1;
+                            }
+                        }
+                        // Sidewalk and road-surface features in front of the side.
+                        b.ground_points(
+                            f.start,
+                            f.along,
+                            f.normal,
+                            f.length,
+                            0.0,
+                            cfg.sidewalk_width,
+                            0.12,
+                            class::SIDEWALK,
+                            mix(side_key, 1),
+                        );
+                        b.ground_points(
+                            f.start,
+                            f.along,
+                            f.normal,
+                            f.length,
+                            cfg.sidewalk_width,
+                            cfg.street_half_width(),
+                            0.04,
+                            class::ROAD,
+                            mix(side_key, 2),
+                        );
+                        // Street lamps, signs; traffic lights at the corners.
+                        let kerb = cfg.sidewalk_width - 0.4;
+                        let mut u = uniform(&mut brng, 3.0, 20.0);
+                        while u < f.length - 2.0 {
+                            b.pole(
+                                f.start + f.along * u + f.normal * kerb,
+                                7.0,
+                                mix(side_key, mix(3, u.to_bits())),
+                            );
+                            u += uniform(&mut brng, 18.0, 30.0);
+                        }
+                        let mut u = uniform(&mut brng, 5.0, 30.0);
+                        while u < f.length - 5.0 {
+                            let at = f.start + f.along * u + f.normal * (kerb + 0.2);
+                            let k = mix(side_key, mix(4, u.to_bits()));
+                            b.pole(at, 2.6, k);
+                            b.panel(
+                                at + f.along * 0.1,
+                                f.along,
+                                0.35,
+                                1.9,
+                                2.6,
+                                class::TRAFFIC_SIGN,
+                                10,
+                                mix(k, 1),
+                            );
+                            u += uniform(&mut brng, 25.0, 50.0);
+                        }
+                        let corner = f.start + f.normal * kerb + f.along * 0.5;
+                        let k = mix(side_key, 5);
+                        b.pole(corner, 3.6, k);
+                        b.panel(
+                            corner - f.along * 0.1,
+                            -f.along,
+                            0.2,
+                            2.6,
+                            3.6,
+                            class::TRAFFIC_LIGHT,
+                            8,
+                            mix(k, 1),
+                        );
+                    }
+                    BlockKind::Park => {
+                        let mut u = uniform(&mut brng, 2.0, 6.0);
+                        while u < f.length - 2.0 {
+                            let blocked = alias_span.is_some_and(|(a0, a1)| u > a0 - 3.0 && u < a1 + 3.0);
+                            if !blocked {
+                                b.tree(
+                                    f.start + f.along * u - f.normal * 2.5,
+                                    mix(side_key, mix(6, u.to_bits())),
+                                );
+                            }
+                            u += uniform(&mut brng, 7.0, 10.0);
+                        }
+                        // A second, irregular row further in.
+                        for k in 0..4u64 {
+                            let u = uniform(&mut brng, 4.0, f.length - 4.0);
+                            let blocked = alias_span.is_some_and(|(a0, a1)| u > a0 - 3.0 && u < a1 + 3.0);
+                            if !blocked {
+                                b.tree(
+                                    f.start + f.along * u - f.normal * uniform(&mut brng, 9.0, 16.0),
+                                    mix(side_key, mix(7, k)),
+                                );
+                            }
+                        }
+                        b.ground_points(
+                            f.start,
+                            f.along,
+                            f.normal,
+                            f.length,
+                            -8.0,
+                            cfg.sidewalk_width,
+                            0.08,
+                            class::TERRAIN,
+                            mix(side_key, 8),
+                        );
+                        b.ground_points(
+                            f.start,
+                            f.along,
+                            f.normal,
+                            f.length,
+                            cfg.sidewalk_width,
+                            cfg.street_half_width(),
+                            0.04,
+                            class::ROAD,
+                            mix(side_key, 2),
+                        );
+                    }
+                }
+                for set in 1..sets {
+                    b.dynamic_objects(&f, kind, set, side_key);
+                }
+            }
+        }
+    }
+    let Builder {
+        prims,
+        dynamic,
+        landmarks,
+        ..
+    } = b;
+    World {
+        config: cfg.clone(),
+        blocks,
+        static_primitives: prims,
+        dynamic_primitives: dynamic,
+        landmarks,
+        aliases,
+        route_edges: route_edges.to_vec(),
+    }
+}
+
+/// A uniform 2D grid over landmark positions, for "which landmarks are near here".
+pub struct LandmarkGrid {
+    origin: DVec2,
+    cell: f64,
+    nx: i64,
+    ny: i64,
+    starts: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl LandmarkGrid {
+    /// Indexes `landmarks` in cells of `cell` metres.
+    pub fn new(landmarks: &[Landmark], cell: f64) -> Self {
+        let mut lo = DVec2::splat(f64::INFINITY);
+        let mut hi = DVec2::splat(f64::NEG_INFINITY);
+        for l in landmarks {
+            lo = lo.min(l.pos.truncate());
+            hi = hi.max(l.pos.truncate());
+        }
+        if !lo.is_finite() {
+            lo = DVec2::ZERO;
+            hi = DVec2::ONE;
+        }
+        let nx = (((hi.x - lo.x) / cell).floor() as i64 + 1).max(1);
+        let ny = (((hi.y - lo.y) / cell).floor() as i64 + 1).max(1);
+        let cell_of = |p: DVec2| {
+            let cx = (((p.x - lo.x) / cell).floor() as i64).clamp(0, nx - 1);
+            let cy = (((p.y - lo.y) / cell).floor() as i64).clamp(0, ny - 1);
+            (cy * nx + cx) as usize
+        };
+        let mut counts = vec![0u32; (nx * ny) as usize + 1];
+        for l in landmarks {
+            counts[cell_of(l.pos.truncate()) + 1] += 1;
+        }
+        for i in 1..counts.len() {
+            counts[i] += counts[i - 1];
+        }
+        let starts = counts.clone();
+        let mut fill = counts;
+        let mut items = vec![0u32; landmarks.len()];
+        for (i, l) in landmarks.iter().enumerate() {
+            let c = cell_of(l.pos.truncate());
+            items[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        Self {
+            origin: lo,
+            cell,
+            nx,
+            ny,
+            starts,
+            items,
+        }
+    }
+
+    /// Calls `f` with every landmark index in the cells overlapping the disc
+    /// `(center, radius)`, in increasing cell order (deterministic).
+    pub fn for_each_near(&self, center: DVec2, radius: f64, mut f: impl FnMut(u32)) {
+        let x0 = (((center.x - radius - self.origin.x) / self.cell).floor() as i64).max(0);
+        let x1 = (((center.x + radius - self.origin.x) / self.cell).floor() as i64).min(self.nx - 1);
+        let y0 = (((center.y - radius - self.origin.y) / self.cell).floor() as i64).max(0);
+        let y1 = (((center.y + radius - self.origin.y) / self.cell).floor() as i64).min(self.ny - 1);
+        for cy in y0..=y1 {
+            for cx in x0..=x1 {
+                let c = (cy * self.nx + cx) as usize;
+                for &i in &self.items[self.starts[c] as usize..self.starts[c + 1] as usize] {
+                    f(i);
+                }
+            }
+        }
+    }
+}
