@@ -83,26 +83,39 @@ fn confused(c: u8, night: bool, rng: &mut SplitMix64) -> u8 {
 }
 
 /// Moves the boundaries of class `c` by `radius` pixels: grows it (`grow`) or shrinks it.
+/// A summed-area table of the class mask makes each pixel's window test O(1); shrunk
+/// pixels take the first other label found in their window.
 fn morph(data: &mut [u8], w: usize, h: usize, c: u8, radius: usize, grow: bool) {
     let src = data.to_vec();
+    let mut sat = vec![0u32; (w + 1) * (h + 1)];
     for y in 0..h {
+        let mut row = 0u32;
+        for x in 0..w {
+            row += u32::from(src[y * w + x] == c);
+            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
+        }
+    }
+    for y in 0..h {
+        let (y0, y1) = (y.saturating_sub(radius), (y + radius + 1).min(h));
         for x in 0..w {
             let here = src[y * w + x];
             if grow == (here == c) {
                 continue;
             }
-            let (y0, y1) = (y.saturating_sub(radius), (y + radius).min(h - 1));
-            let (x0, x1) = (x.saturating_sub(radius), (x + radius).min(w - 1));
-            'search: for yy in y0..=y1 {
-                for xx in x0..=x1 {
-                    let v = src[yy * w + xx];
-                    if grow && v == c {
-                        data[y * w + x] = c;
-                        break 'search;
-                    }
-                    if !grow && v != c {
-                        data[y * w + x] = v;
-                        break 'search;
+            let (x0, x1) = (x.saturating_sub(radius), (x + radius + 1).min(w));
+            let count =
+                sat[y1 * (w + 1) + x1] + sat[y0 * (w + 1) + x0] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0];
+            let area = ((y1 - y0) * (x1 - x0)) as u32;
+            if grow && count > 0 {
+                data[y * w + x] = c;
+            } else if !grow && count < area {
+                'search: for yy in y0..y1 {
+                    for xx in x0..x1 {
+                        let v = src[yy * w + xx];
+                        if v != c {
+                            data[y * w + x] = v;
+                            break 'search;
+                        }
                     }
                 }
             }

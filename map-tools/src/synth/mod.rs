@@ -98,10 +98,11 @@ pub struct SynthConfig {
 impl SynthConfig {
     /// The preset of `size`.
     pub fn preset(size: Size, seed: u64) -> Self {
-        let (bx, by, columns, spacing, conditions, per_condition, label_scale, aliases) = match size {
-            Size::Tiny => (1, 1, false, 2.0, vec![2, 7], 6, 4, (1, 3)),
-            Size::Small => (2, 2, true, 1.6, (0..9).collect(), 20, 4, (3, 3)),
-            Size::City => (10, 10, true, 1.6, (0..9).collect(), 150, 8, (40, 3)),
+        // Tiny halves the facade density to stay fast in the dev profile (unit tests).
+        let (bx, by, columns, spacing, conditions, per_condition, label_scale, aliases, facade_density) = match size {
+            Size::Tiny => (1, 1, false, 2.0, vec![2, 7], 6, 4, (1, 3), 2.0),
+            Size::Small => (2, 2, true, 1.6, (0..9).collect(), 20, 4, (3, 3), 4.0),
+            Size::City => (10, 10, true, 1.6, (0..9).collect(), 150, 8, (40, 3), 4.5),
         };
         SynthConfig {
             seed,
@@ -112,7 +113,7 @@ impl SynthConfig {
                 road_half_width: 6.0,
                 sidewalk_width: 2.5,
                 park_fraction: 0.3,
-                facade_density: 1.8,
+                facade_density,
                 alias_groups: aliases.0,
                 alias_copies: aliases.1,
                 alias_size: [24.0, 10.0],

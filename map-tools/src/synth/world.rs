@@ -443,7 +443,7 @@ impl Builder<'_> {
             crown_r,
             crown_z0 + 0.05,
             crown_z1 - 0.05,
-            (area * 0.6) as usize,
+            (area * 1.2) as usize,
             class::VEGETATION,
             SET_STATIC,
             mix(key, 1),
