@@ -18,6 +18,7 @@ pub mod dataset;
 pub mod eval;
 pub mod export;
 pub mod import;
+pub mod localize;
 pub mod model;
 pub mod pack;
 pub mod plot;

@@ -1,12 +1,294 @@
-//! `map-tools localize` (not built yet).
+//! `map-tools localize`: localize a batch of queries against a map.
 
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use semloc::map::Map;
+use semloc::pipeline::{Localizer, LocalizerConfig, Mode, Query};
+use semloc::semantics::LabelView;
+
+use crate::dataset::DatasetPaths;
+use crate::import::colmap_db::{ColmapDatabase, FeatureSource};
+use crate::import::global::read_global_descriptors;
+use crate::import::hloc_features::HlocFeatures;
+use crate::import::labels::{LabelFormat, label_path, read_label_png};
+use crate::import::text::{read_pairs, read_queries_with_intrinsics, write_poses};
+use crate::localize::{LoadedQuery, debug, encode_descriptors, stats_json};
 
 /// Arguments of `map-tools localize`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// The packed map.
+    #[arg(long, value_name = "MAP")]
+    pub map: PathBuf,
+    /// A dataset folder: queries_with_intrinsics.txt, database.db, labels/, global descriptors.
+    #[arg(long, value_name = "DIR")]
+    pub dataset: Option<PathBuf>,
+    /// hloc queries_with_intrinsics.txt.
+    #[arg(long, value_name = "FILE")]
+    pub queries: Option<PathBuf>,
+    /// COLMAP database.db holding the queries' features.
+    #[arg(long, value_name = "DB", conflicts_with = "features")]
+    pub database: Option<PathBuf>,
+    /// hloc features.h5 holding the queries' features.
+    #[arg(long, value_name = "H5")]
+    pub features: Option<PathBuf>,
+    /// Folder of query label PNGs (Cityscapes trainIds).
+    #[arg(long, value_name = "DIR")]
+    pub labels: Option<PathBuf>,
+    /// Global descriptors of the queries (.npy + _names.txt, hloc .h5, kapture).
+    #[arg(long, value_name = "PATH", conflicts_with = "pairs")]
+    pub global: Option<PathBuf>,
+    /// Retrieval pairs instead of global descriptors (`query_name db_name` per line, best first).
+    #[arg(long, value_name = "FILE")]
+    pub pairs: Option<PathBuf>,
+    /// semantic (the paper), plain (no semantics) or retrieval (top-1 image pose).
+    #[arg(long, value_enum, default_value = "semantic")]
+    pub mode: ModeArg,
+    /// Candidates per query (the paper: 30 by day, 50 at night).
+    #[arg(long, default_value_t = 30)]
+    pub k: usize,
+    /// Worker threads of the localizer.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// RANSAC inlier threshold, pixels.
+    #[arg(long, default_value_t = 12.0)]
+    pub threshold: f64,
+    /// Output poses, visuallocalization.net format (`name qw qx qy qz tx ty tz`).
+    #[arg(short = 'o', long = "output", value_name = "POSES")]
+    pub output: PathBuf,
+    /// One JSON object per query: name, mode, success, inliers, timings, candidates.
+    #[arg(long, value_name = "STATS.jsonl")]
+    pub stats: Option<PathBuf>,
+    /// Per query: the label image with the map projected by the final pose, and the
+    /// candidates' scores as a bar chart.
+    #[arg(long, value_name = "DIR")]
+    pub debug_dir: Option<PathBuf>,
+    /// Write debug pictures for the first N queries only.
+    #[arg(long, value_name = "N", default_value_t = usize::MAX, hide_default_value = true)]
+    pub debug_limit: usize,
+}
+
+impl Args {
+    /// The arguments of `localize --map MAP --dataset DIR -o POSES` with every default.
+    pub fn for_dataset(map: &Path, dataset: &Path, output: &Path) -> Self {
+        Self {
+            map: map.to_path_buf(),
+            dataset: Some(dataset.to_path_buf()),
+            queries: None,
+            database: None,
+            features: None,
+            labels: None,
+            global: None,
+            pairs: None,
+            mode: ModeArg::Semantic,
+            k: 30,
+            threads: 2,
+            threshold: 12.0,
+            output: output.to_path_buf(),
+            stats: None,
+            debug_dir: None,
+            debug_limit: usize::MAX,
+        }
+    }
+}
+
+/// `--mode` values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModeArg {
+    /// The paper: semantic-score-weighted RANSAC sampling.
+    Semantic,
+    /// No semantics: uniform sampling of the pooled matches.
+    Plain,
+    /// The top-1 retrieved database image's pose.
+    Retrieval,
+}
+
+impl From<ModeArg> for Mode {
+    fn from(m: ModeArg) -> Mode {
+        match m {
+            ModeArg::Semantic => Mode::Semantic,
+            ModeArg::Plain => Mode::Plain,
+            ModeArg::Retrieval => Mode::Retrieval,
+        }
+    }
+}
+
+/// What a batch run produced.
+#[derive(Clone, Debug, Default)]
+pub struct BatchReport {
+    /// Localized queries and their poses (world-to-camera).
+    pub poses: Vec<(String, semloc::geometry::Pose)>,
+    /// Queries not localized, with the reason.
+    pub failed: Vec<String>,
+    /// End-to-end latency per query, microseconds, in query order.
+    pub latencies_us: Vec<u64>,
+    /// Queries attempted.
+    pub queries: usize,
+}
+
+impl BatchReport {
+    /// Latency percentile `p` in `[0, 1]`, milliseconds.
+    pub fn latency_ms(&self, p: f64) -> f64 {
+        let mut v = self.latencies_us.clone();
+        v.sort_unstable();
+        v.get(((v.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(0) as f64 / 1000.0
+    }
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`map-tools localize` is not built yet")
+pub fn run(args: Args) -> Result<ExitCode> {
+    execute(&args, true)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Localizes every query of `args`, writes the outputs, and returns what happened;
+/// `verbose` prints the summary and shows a progress bar.
+pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
+    let ds = args.dataset.as_ref().map(DatasetPaths::new);
+    let existing = |p: &Path| p.exists().then(|| p.to_path_buf());
+    let queries_path = args.queries.clone().or_else(|| ds.as_ref().map(|d| d.queries.clone())).context("give --queries FILE (or --dataset DIR)")?;
+    let database = args.database.clone().or_else(|| if args.features.is_none() { ds.as_ref().map(|d| d.database.clone()) } else { None });
+    let labels_dir = args.labels.clone().or_else(|| ds.as_ref().and_then(|d| existing(&d.labels)));
+    let global_path = if args.pairs.is_some() { None } else { args.global.clone().or_else(|| ds.as_ref().and_then(|d| existing(&d.global))) };
+    let mode: Mode = args.mode.into();
+
+    let map = Map::open(&args.map).with_context(|| format!("opening map {}", args.map.display()))?;
+    map.verify().with_context(|| format!("verifying map {}", args.map.display()))?;
+    let image_index: HashMap<&str, u32> = (0..map.images().len()).filter_map(|i| map.image_name(i).map(|n| (n, i as u32))).collect();
+
+    let queries = read_queries_with_intrinsics(&queries_path)?;
+    let mut source: Box<dyn FeatureSource> = match (&database, &args.features) {
+        (Some(db), _) => Box::new(ColmapDatabase::open(db)?),
+        (None, Some(h5)) => Box::new(HlocFeatures::open(h5)?),
+        (None, None) => bail!("give the queries' features: --database DB or --features H5 (or --dataset DIR)"),
+    };
+    let global = match &global_path {
+        Some(p) => Some(read_global_descriptors(p).with_context(|| format!("reading global descriptors {}", p.display()))?),
+        None => None,
+    };
+    let global_rows: HashMap<&str, usize> = global.as_ref().map(|g| g.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect()).unwrap_or_default();
+    let mut pairs: HashMap<String, Vec<u32>> = HashMap::new();
+    if let Some(p) = &args.pairs {
+        for (q, db) in read_pairs(p)? {
+            let idx = *image_index.get(db.as_str()).with_context(|| format!("{}: database image {db} is not in the map", p.display()))?;
+            pairs.entry(q).or_default().push(idx);
+        }
+    }
+    if global.is_none() && args.pairs.is_none() {
+        bail!("give retrieval: --global PATH or --pairs FILE (or --dataset DIR with global descriptors)");
+    }
+
+    // Load everything first, so the timed loop measures localization only.
+    let kind = map.descriptor_kind();
+    let scale = map.meta().descriptor_scale.get();
+    let mut loaded = Vec::with_capacity(queries.len());
+    for q in &queries {
+        let camera = semloc::geometry::Camera::new(q.camera.model, q.camera.width as u32, q.camera.height as u32, &q.camera.params)
+            .with_context(|| format!("{}: query {}", queries_path.display(), q.name))?;
+        let features = source.features_by_name(&q.name).with_context(|| format!("features of query {}", q.name))?;
+        let descriptors = encode_descriptors(&features.descriptors, kind, scale).with_context(|| format!("descriptors of query {}", q.name))?;
+        let labels = match (&labels_dir, mode) {
+            (Some(dir), _) => {
+                let path = label_path(dir, &q.name);
+                if path.exists() {
+                    Some(read_label_png(&path, LabelFormat::TrainIds)?)
+                } else if mode == Mode::Semantic {
+                    bail!("label image {} of query {} is missing (the semantic mode needs it)", path.display(), q.name);
+                } else {
+                    None
+                }
+            }
+            (None, Mode::Semantic) => bail!("the semantic mode needs query label images: give --labels DIR (or use --mode plain)"),
+            (None, _) => None,
+        };
+        let global = match (&global, global_rows.get(q.name.as_str())) {
+            (Some(g), Some(&row)) => Some(g.data[row * g.dim..(row + 1) * g.dim].to_vec()),
+            (Some(_), None) => bail!("global descriptors: no descriptor for query {}", q.name),
+            (None, _) => None,
+        };
+        let candidates = if args.pairs.is_some() { Some(pairs.get(&q.name).cloned().unwrap_or_default()) } else { None };
+        loaded.push(LoadedQuery { name: q.name.clone(), camera, keypoints: features.keypoints, descriptors, labels, global, candidates });
+    }
+
+    let mut config = LocalizerConfig::default();
+    config.mode = mode;
+    config.k = args.k;
+    config.threads = args.threads;
+    config.final_ransac.max_error_px = args.threshold;
+    config.candidate_ransac.max_error_px = args.threshold;
+    let mut localizer = Localizer::new(&map, config).context("building the localizer")?;
+
+    let bar = if verbose { ProgressBar::new(loaded.len() as u64) } else { ProgressBar::hidden() }.with_style(
+        ProgressStyle::with_template("localize [{bar:40}] {pos}/{len} {per_sec} ({eta} left)").unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut poses = Vec::new();
+    let mut failed = Vec::new();
+    let mut stats_out = match &args.stats {
+        Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
+        None => None,
+    };
+    if let Some(dir) = &args.debug_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut totals = Vec::with_capacity(loaded.len());
+    for (qi, q) in loaded.iter().enumerate() {
+        let labels = q.labels.as_ref().and_then(|l| LabelView::new(l.width, l.height, &l.data));
+        let query = Query {
+            camera: q.camera,
+            keypoints: &q.keypoints,
+            descriptors: &q.descriptors,
+            global: q.global.as_deref(),
+            candidates: q.candidates.as_deref(),
+            labels,
+        };
+        let result = localizer.localize(&query);
+        bar.inc(1);
+        match &result {
+            Ok(loc) => {
+                totals.push(loc.timings.total_us);
+                match loc.pose {
+                    Some(p) => poses.push((q.name.clone(), p)),
+                    None => failed.push(format!("{} ({} inliers)", q.name, loc.inliers)),
+                }
+            }
+            Err(e) => failed.push(format!("{} ({e})", q.name)),
+        }
+        if let Some(out) = stats_out.as_mut() {
+            writeln!(out, "{}", stats_json(&q.name, mode, &result, &map))?;
+        }
+        if let (Some(dir), Ok(loc), true) = (&args.debug_dir, &result, qi < args.debug_limit) {
+            debug::write_debug(dir, &map, q, loc).with_context(|| format!("debug images of {}", q.name))?;
+        }
+    }
+    bar.finish_and_clear();
+    if let Some(mut out) = stats_out {
+        out.flush()?;
+    }
+    write_poses(&args.output, &poses)?;
+    let report = BatchReport { poses, failed, latencies_us: totals, queries: loaded.len() };
+    if !verbose {
+        return Ok(report);
+    }
+    let pct = |p| report.latency_ms(p);
+    println!(
+        "localized {}/{} queries ({} mode, k = {}, {} threads, {:?} kernel); latency p50 {:.2} ms, p99 {:.2} ms; poses in {}",
+        report.poses.len(),
+        report.queries,
+        mode.name(),
+        args.k,
+        args.threads,
+        localizer.kernel(),
+        pct(0.5),
+        pct(0.99),
+        args.output.display()
+    );
+    if !report.failed.is_empty() {
+        println!("not localized: {}", report.failed.join(", "));
+    }
+    Ok(report)
 }

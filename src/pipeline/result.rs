@@ -1,0 +1,94 @@
+//! What a localization returns: the pose, the evidence, and where the time went.
+
+use crate::geometry::Pose;
+use crate::ransac::StopReason;
+
+/// Largest number of candidates a result reports (a compile-time bound, so results are
+/// returned by value without allocation). Configured capacities above it are clamped.
+pub const MAX_REPORTED_CANDIDATES: usize = 128;
+
+/// Microseconds spent per stage of one query.
+///
+/// Retrieval, pooling, final RANSAC and refinement are wall time. Matching, temporary
+/// poses and semantic scoring run per candidate on the worker threads: their times are
+/// summed over candidates (CPU time), and `candidates_wall` is the wall time of that
+/// parallel phase.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StageTimings {
+    /// Global-descriptor retrieval (PCA projection and top-k).
+    pub retrieval_us: u64,
+    /// Descriptor matching and lifting to 2D-3D, summed over candidates.
+    pub matching_us: u64,
+    /// Temporary pose RANSAC, summed over candidates.
+    pub temporary_pose_us: u64,
+    /// Semantic scoring, summed over candidates.
+    pub semantic_us: u64,
+    /// Wall time of the per-candidate phase.
+    pub candidates_wall_us: u64,
+    /// Pooling and weighting of the matches.
+    pub pooling_us: u64,
+    /// Final weighted RANSAC (including its local optimisation).
+    pub final_ransac_us: u64,
+    /// Final refinement on the inliers.
+    pub refinement_us: u64,
+    /// The whole query.
+    pub total_us: u64,
+}
+
+/// One retrieved (or given) database image and what the localizer made of it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CandidateResult {
+    /// Map image index.
+    pub image: u32,
+    /// Retrieval similarity (dot product of unit descriptors; NaN for given candidates).
+    pub retrieval_score: f32,
+    /// 2D-3D matches after the ratio test.
+    pub matches: u32,
+    /// Matches dropped at the per-candidate capacity.
+    pub matches_dropped: u32,
+    /// Temporary pose (world-to-camera, world frame), if one was found.
+    pub temporary_pose: Option<Pose>,
+    /// Inliers of the temporary pose.
+    pub inliers: u32,
+    /// Semantic score: map points passing Eq. (1) whose label agrees with the query's
+    /// label image at their projection.
+    pub semantic_score: u32,
+    /// Map points that passed Eq. (1) and projected into the image with a usable label.
+    pub semantic_projected: u32,
+    /// Whether the scoring stopped at the projected-point budget.
+    pub semantic_truncated: bool,
+    /// Normalised sampling weight of this candidate's matches in the final RANSAC.
+    pub weight: f64,
+}
+
+/// The outcome of one query.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Localization {
+    /// The final pose (world-to-camera, world frame), when localized.
+    pub pose: Option<Pose>,
+    /// Final inliers.
+    pub inliers: u32,
+    /// Pooled 2D-3D matches the final RANSAC saw.
+    pub pooled_matches: u32,
+    /// Final RANSAC iterations.
+    pub iterations: u32,
+    /// Why the final RANSAC stopped.
+    pub stopped_by: Option<StopReason>,
+    /// Candidates in retrieval order.
+    pub candidates: heapless::Vec<CandidateResult, MAX_REPORTED_CANDIDATES>,
+    /// Time per stage.
+    pub timings: StageTimings,
+    /// The deadline passed and stages were cut short.
+    pub degraded: bool,
+    /// Query features beyond the capacity, ignored.
+    pub features_truncated: u32,
+    /// Pooled matches beyond the capacity, ignored.
+    pub pooled_truncated: u32,
+}
+
+impl Localization {
+    /// Whether the query was localized.
+    pub fn success(&self) -> bool {
+        self.pose.is_some()
+    }
+}

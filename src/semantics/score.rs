@@ -1,0 +1,174 @@
+//! The semantic consistency score of a pose (the paper, section 3.2): the map points near
+//! the pose that pass Eq. (1) are projected into the query's label image, and the score
+//! is the number whose label agrees with the pixel they land on.
+
+use glam::{DVec2, DVec3, Mat3, Vec3};
+use zerocopy::little_endian::U32;
+
+use crate::geometry::{Camera, Pose};
+use crate::map::layout::{MapMeta, PointRecord};
+use crate::semantics::classes::IGNORE_LABEL;
+
+/// A borrowed label image: one Cityscapes trainId per pixel, row-major, 255 = ignore.
+/// It may have another size than the camera image: it is sampled by scaled coordinates
+/// (nearest), as segmentation networks often run at a lower resolution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LabelView<'a> {
+    width: u32,
+    height: u32,
+    data: &'a [u8],
+}
+
+impl<'a> LabelView<'a> {
+    /// A view of `data` as a `width x height` label image; `None` when the length does not
+    /// match or the size is zero.
+    pub fn new(width: u32, height: u32, data: &'a [u8]) -> Option<Self> {
+        let n = (width as usize).checked_mul(height as usize)?;
+        (n == data.len() && n > 0).then_some(Self { width, height, data })
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// The label at pixel `(x, y)` of an image of `image_width x image_height` pixels
+    /// (COLMAP convention), 255 outside.
+    #[inline]
+    pub fn sample(&self, x: f64, y: f64, image_width: u32, image_height: u32) -> u8 {
+        let lx = (x * self.width as f64 / image_width as f64).floor();
+        let ly = (y * self.height as f64 / image_height as f64).floor();
+        if !(lx >= 0.0 && ly >= 0.0 && lx < self.width as f64 && ly < self.height as f64) {
+            return IGNORE_LABEL;
+        }
+        self.data.get(ly as usize * self.width as usize + lx as usize).copied().unwrap_or(IGNORE_LABEL)
+    }
+}
+
+/// The outcome of scoring one pose.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SemanticScore {
+    /// Points whose label agrees with the label image: the paper's score.
+    pub consistent: u32,
+    /// Points that passed Eq. (1), projected into the image and met a usable label.
+    pub projected: u32,
+    /// Points tested against Eq. (1).
+    pub tested: u32,
+    /// The budget of tested points was reached before every nearby cell was visited.
+    pub truncated: bool,
+}
+
+/// Scores `pose_local` (world-to-camera in the map's local frame) against `labels`: see
+/// [`visit_visible_points`] for which points count. Allocation-free.
+#[allow(clippy::too_many_arguments)]
+pub fn score_pose(
+    meta: &MapMeta,
+    points: &[PointRecord],
+    cells: &[U32],
+    pose_local: &Pose,
+    camera: &Camera,
+    labels: &LabelView<'_>,
+    radius: f32,
+    budget: usize,
+) -> SemanticScore {
+    let (mut projected, mut consistent) = (0u32, 0u32);
+    let (tested, truncated) = visit_visible_points(meta, points, cells, pose_local, camera, labels, radius, budget, |_, map_label, seen| {
+        projected += 1;
+        consistent += (map_label == seen) as u32;
+    });
+    SemanticScore { consistent, projected, tested, truncated }
+}
+
+/// Calls `visit(pixel, map_label, query_label)` for every labelled map point near
+/// `pose_local` that passes Eq. (1), projects into the image and lands on a usable
+/// (non-ignore) query label.
+///
+/// Enumerates the grid cells within `radius` (map units, in the ground plane) of the
+/// camera centre, rows nearest the camera first, testing at most `budget` points.
+/// Returns `(points tested, whether the budget cut the walk short)`.
+#[allow(clippy::too_many_arguments)]
+pub fn visit_visible_points(
+    meta: &MapMeta,
+    points: &[PointRecord],
+    cells: &[U32],
+    pose_local: &Pose,
+    camera: &Camera,
+    labels: &LabelView<'_>,
+    radius: f32,
+    budget: usize,
+    mut visit: impl FnMut(DVec2, u8, u8),
+) -> (u32, bool) {
+    let mut tested = 0u32;
+    let centre64 = pose_local.center();
+    if !centre64.is_finite() {
+        return (0, false);
+    }
+    let centre = centre64.as_vec3();
+    let (nu, nv) = (meta.grid_nu.get() as i64, meta.grid_nv.get() as i64);
+    let cell = meta.grid_cell_size.get();
+    if nu <= 0 || nv <= 0 || !(cell > 0.0) || !(radius > 0.0) {
+        return (0, false);
+    }
+    let axis_u = Vec3::from_array(meta.grid_axis_u.map(|v| v.get()));
+    let axis_v = Vec3::from_array(meta.grid_axis_v.map(|v| v.get()));
+    let (u, v) = (centre.dot(axis_u) - meta.grid_origin_uv[0].get(), centre.dot(axis_v) - meta.grid_origin_uv[1].get());
+    let clamp = |x: f32, n: i64| ((x / cell).floor() as i64).clamp(0, n - 1);
+    let (u0, u1) = (clamp(u - radius, nu), clamp(u + radius, nu));
+    let (v0, v1) = (clamp(v - radius, nv), clamp(v + radius, nv));
+    let rotation = Mat3::from_quat(pose_local.rotation.as_quat());
+    let translation = pose_local.translation.as_vec3();
+    let (w, h) = (camera.width, camera.height);
+    // Rows nearest the camera first, so a budget cut keeps the closest points.
+    let row_of = |k: i64| -> i64 {
+        let centre_row = clamp(v, nv);
+        let offset = (k + 1) / 2;
+        if k % 2 == 1 { centre_row - offset } else { centre_row + offset }
+    };
+    let rows = (v1 - v0 + 1) * 2 + 1;
+    for k in 0..rows {
+        let iv = row_of(k);
+        if iv < v0 || iv > v1 {
+            continue;
+        }
+        let first = iv * nu + u0;
+        let last = iv * nu + u1 + 1;
+        let (Some(start), Some(end)) = (cells.get(first as usize), cells.get(last as usize)) else { continue };
+        let (start, end) = (start.get() as usize, end.get() as usize);
+        let Some(range) = points.get(start..end.max(start)) else { continue };
+        for p in range {
+            if tested as usize >= budget {
+                return (tested, true);
+            }
+            tested += 1;
+            let label = p.label;
+            if label == IGNORE_LABEL {
+                continue;
+            }
+            let x = p.position();
+            let d_min = p.d_min.get();
+            let d_max = p.d_max.get();
+            if !crate::semantics::passes_eq1(x, p.view_dir(), d_min, d_max, p.theta.get().cos(), centre) {
+                continue;
+            }
+            let x_cam = rotation * x + translation;
+            if !(x_cam.z > 0.0) {
+                continue;
+            }
+            let Some(px) = camera.project(DVec3::new(x_cam.x as f64, x_cam.y as f64, x_cam.z as f64)) else { continue };
+            if !(px.x >= 0.0 && px.y >= 0.0 && px.x < w as f64 && px.y < h as f64) {
+                continue;
+            }
+            let seen = labels.sample(px.x, px.y, w, h);
+            if seen == IGNORE_LABEL {
+                continue;
+            }
+            visit(px, label, seen);
+        }
+    }
+    (tested, false)
+}
