@@ -93,6 +93,11 @@ pub struct LocalizerConfig {
     pub final_ransac: RansacOptions,
     /// Which matches of each candidate go into the final RANSAC.
     pub pooling: Pooling,
+    /// Count a 2D-3D match found through several candidates once (summing their weights).
+    /// The paper pools every candidate's matches as they are, so a place that many
+    /// retrieved images show gathers more votes; that is the bias its semantic weights
+    /// correct. Default false (the paper).
+    pub merge_duplicate_matches: bool,
     /// Scale of the Cauchy loss of the final refinement on the inliers, pixels (COLMAP's
     /// `loss_function_scale`). Default 2: about twice the keypoint noise of SIFT, so
     /// matches a few pixels off still pull, gross ones hardly.
@@ -129,6 +134,7 @@ impl Default for LocalizerConfig {
             final_ransac: RansacOptions::default(),
             pooling: Pooling::TemporaryInliers,
             refinement_loss_px: 2.0,
+            merge_duplicate_matches: false,
             min_candidate_matches: 6,
             min_inliers: 12,
             max_semantic_radius: 150.0,

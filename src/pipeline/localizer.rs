@@ -81,6 +81,7 @@ pub struct Localizer<'m, D: AsRef<[u8]>> {
     workers: Vec<Mutex<Worker>>,
     slots: Vec<Mutex<Slot>>,
     pooled: Vec<(u32, u32, f64)>,
+    pooled_keys: Vec<(u32, u32)>,
     pooled_image: Vec<DVec2>,
     pooled_world: Vec<DVec3>,
     pooled_weights: Vec<f64>,
@@ -159,6 +160,7 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             workers,
             slots,
             pooled: Vec::with_capacity(caps.max_pooled_matches),
+            pooled_keys: Vec::with_capacity(caps.max_pooled_matches),
             pooled_image: Vec::with_capacity(caps.max_pooled_matches),
             pooled_world: Vec::with_capacity(caps.max_pooled_matches),
             pooled_weights: Vec::with_capacity(caps.max_pooled_matches),
@@ -214,6 +216,7 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             + self.global_query.capacity() * 4
             + self.normalized.capacity() * size_of::<DVec2>()
             + self.pooled.capacity() * size_of::<(u32, u32, f64)>()
+            + self.pooled_keys.capacity() * size_of::<(u32, u32)>()
             + self.pooled_image.capacity() * size_of::<DVec2>()
             + self.pooled_world.capacity() * size_of::<DVec3>()
             + self.pooled_weights.capacity() * 8
@@ -375,9 +378,13 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
                 self.pooled.push((q, p, w));
             }
         }
-        // The same 2D-3D match found through several candidates counts once, with the
-        // weights of every candidate that found it.
-        self.pooled.sort_unstable_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+        // Optionally, the same 2D-3D match found through several candidates counts once,
+        // with the weights of every candidate that found it.
+        let merge = self.config.merge_duplicate_matches;
+        if merge {
+            self.pooled.sort_unstable_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+        }
+        self.pooled_keys.clear();
         self.pooled_image.clear();
         self.pooled_world.clear();
         self.pooled_weights.clear();
@@ -386,11 +393,12 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
         while k < self.pooled.len() {
             let (q, p, mut w) = self.pooled[k];
             k += 1;
-            while k < self.pooled.len() && (self.pooled[k].0, self.pooled[k].1) == (q, p) {
+            while merge && k < self.pooled.len() && (self.pooled[k].0, self.pooled[k].1) == (q, p) {
                 w += self.pooled[k].2;
                 k += 1;
             }
             let Some(point) = points.get(p as usize) else { continue };
+            self.pooled_keys.push((q, p));
             self.pooled_image.push(self.normalized[q as usize]);
             self.pooled_world.push(point.position().as_dvec3());
             self.pooled_weights.push(w);
@@ -416,6 +424,11 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             // final refinement, but timed on its own.
             self.inlier_indices.clear();
             self.inlier_indices.extend(self.final_ransac.inliers().iter().enumerate().filter(|(_, b)| **b).map(|(i, _)| i as u32));
+            // A match pooled through several candidates adds no information: refine on
+            // each distinct (query keypoint, map point) once.
+            let keys = &self.pooled_keys;
+            self.inlier_indices.sort_unstable_by_key(|&i| (keys[i as usize], i));
+            self.inlier_indices.dedup_by_key(|i| keys[*i as usize]);
             let threshold = self.config.refinement_loss_px / focal;
             let (refined, _) = refine_pose_on(
                 &est.pose,
