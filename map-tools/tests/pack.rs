@@ -115,3 +115,44 @@ fn bad_inputs_fail_cleanly_and_write_nothing() {
         assert!(!out.exists(), "nothing may be written on failure");
     }
 }
+
+/// The NVM export of the same reconstruction (written by real COLMAP 3.8) packs into the
+/// same images, poses and points as the COLMAP model.
+#[test]
+fn nvm_model_packs_like_the_colmap_model() {
+    let Some(lund) = lund() else { return };
+    use map_tools::import::nvm::{NvmIntrinsics, read_nvm};
+    let db_path = lund.join("database.db");
+    let pack = |recon: &map_tools::model::Reconstruction| {
+        let mut db = ColmapDatabase::open(&db_path).unwrap();
+        let mut features = |img: &ImageDef| db.features_by_name(&img.name);
+        compile(recon, PackSources { features: &mut features, labels: None, global: None }, &PackOptions::default()).unwrap()
+    };
+    let colmap = pack(&read_model(&lund.join("sfm_db")).unwrap());
+    let nvm = pack(&read_nvm(&lund.join("sfm_db.nvm"), &NvmIntrinsics::Database(&db_path)).unwrap());
+    assert_eq!(colmap.images.len(), nvm.images.len());
+    assert_eq!(colmap.points.len(), nvm.points.len());
+    for (a, b) in colmap.images.iter().zip(&nvm.images) {
+        assert_eq!(a.name, b.name);
+        let world = |m: &map_tools::pack::PackedMap, i: &map_tools::pack::PackedImage| {
+            semloc::geometry::Pose::new(i.pose_local.rotation, i.pose_local.translation - i.pose_local.rotation * m.origin)
+        };
+        let (pa, pb) = (world(&colmap, a), world(&nvm, b));
+        assert!(pa.rotation_error_deg(&pb) < 1e-5, "{}: rotation", a.name);
+        assert!(pa.position_error(&pb) < 1e-5 * (1.0 + pa.center().length()), "{}: centre", a.name);
+    }
+    let positions = |m: &map_tools::pack::PackedMap| {
+        let mut v: Vec<[i64; 3]> = m.points.iter().map(|p| {
+            let w = m.origin + glam::Vec3::from_array(p.position).as_dvec3();
+            [(w.x * 100.0).round() as i64, (w.y * 100.0).round() as i64, (w.z * 100.0).round() as i64]
+        }).collect();
+        v.sort();
+        v
+    };
+    let (pa, pb) = (positions(&colmap), positions(&nvm));
+    let same = pa.iter().zip(&pb).filter(|(a, b)| a.iter().zip(b.iter()).all(|(x, y)| (x - y).abs() <= 1)).count();
+    assert!(same * 100 >= pa.len() * 99, "{same} of {} points agree to a centimetre", pa.len());
+    // COLMAP's NVM export keeps one observation per point and image (7,435 -> 7,393).
+    assert_eq!(colmap.observations.len(), 7435);
+    assert_eq!(nvm.observations.len(), 7393);
+}

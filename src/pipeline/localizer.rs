@@ -61,6 +61,8 @@ struct Slot {
     /// Temporary pose in the local frame.
     pose_local: Option<Pose>,
     micros: [u64; 3],
+    /// Not processed: the deadline had passed.
+    skipped: bool,
 }
 
 /// Localizes queries against one map. Build once, call [`Localizer::localize`] per frame.
@@ -134,6 +136,7 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
                     result: empty_candidate(0, f32::NAN),
                     pose_local: None,
                     micros: [0; 3],
+                    skipped: false,
                 })
             })
             .collect();
@@ -345,7 +348,7 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             out.timings.matching_us += slot.micros[0];
             out.timings.temporary_pose_us += slot.micros[1];
             out.timings.semantic_us += slot.micros[2];
-            out.degraded |= slot.micros == [0; 3] && deadline.is_some_and(|d| Instant::now() > d);
+            out.degraded |= slot.skipped;
             weights[i] = match mode {
                 Mode::Semantic if slot.result.temporary_pose.is_some() => {
                     let s = slot.result.semantic_score as f64;
@@ -518,7 +521,8 @@ impl<D: AsRef<[u8]>> CandidateContext<'_, D> {
         slot.pose_local = None;
         slot.micros = [0; 3];
         slot.result = empty_candidate(slot.image, slot.retrieval_score);
-        if self.deadline.is_some_and(|d| Instant::now() > d) {
+        slot.skipped = self.deadline.is_some_and(|d| Instant::now() > d);
+        if slot.skipped {
             return;
         }
         let t = Instant::now();

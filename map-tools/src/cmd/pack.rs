@@ -14,6 +14,7 @@ use crate::import::colmap_db::{ColmapDatabase, FeatureSource};
 use crate::import::colmap_model::read_model;
 use crate::import::global::read_global_descriptors;
 use crate::import::hloc_features::HlocFeatures;
+use crate::import::nvm::{NvmIntrinsics, read_nvm};
 use crate::import::labels::{LabelFormat, label_path, read_label_png, sample_label};
 use crate::model::ImageDef;
 use crate::pack::{FloatEncoding, PackOptions, PackSources, compile, write::write_packed};
@@ -26,8 +27,19 @@ pub struct Args {
     #[arg(long, value_name = "DIR")]
     pub dataset: Option<PathBuf>,
     /// COLMAP sparse model folder (binary or text, detected).
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "nvm")]
     pub sfm: Option<PathBuf>,
+    /// A VisualSfM NVM model instead (as RobotCar Seasons ships `all.nvm`); intrinsics
+    /// come from `--database`, `--robotcar-intrinsics` or `--image-size`.
+    #[arg(long, value_name = "FILE")]
+    pub nvm: Option<PathBuf>,
+    /// RobotCar `intrinsics/` folder (`{left,right,rear}_intrinsics.txt`) for `--nvm`.
+    #[arg(long, value_name = "DIR", requires = "nvm")]
+    pub robotcar_intrinsics: Option<PathBuf>,
+    /// Image size `WxH` for `--nvm` when neither a database nor intrinsics files give it
+    /// (principal point at the centre).
+    #[arg(long, value_name = "WxH", requires = "nvm")]
+    pub image_size: Option<String>,
     /// COLMAP database.db with the database images' keypoints and descriptors.
     #[arg(long, value_name = "DB", conflicts_with = "features")]
     pub database: Option<PathBuf>,
@@ -63,6 +75,9 @@ impl Args {
         Self {
             dataset: Some(dataset.to_path_buf()),
             sfm: None,
+            nvm: None,
+            robotcar_intrinsics: None,
+            image_size: None,
             database: None,
             features: None,
             labels: None,
@@ -96,7 +111,10 @@ struct Inputs {
 fn resolve(args: &Args) -> Result<Inputs> {
     let ds = args.dataset.as_ref().map(DatasetPaths::new);
     let existing = |p: &Path| p.exists().then(|| p.to_path_buf());
-    let sfm = args.sfm.clone().or_else(|| ds.as_ref().map(|d| d.sfm.clone())).context("give --sfm DIR (or --dataset DIR)")?;
+    let sfm = match &args.nvm {
+        Some(nvm) => nvm.clone(),
+        None => args.sfm.clone().or_else(|| ds.as_ref().map(|d| d.sfm.clone())).context("give --sfm DIR, --nvm FILE or --dataset DIR")?,
+    };
     let mut database = args.database.clone();
     if database.is_none() && args.features.is_none() {
         database = ds.as_ref().and_then(|d| existing(&d.database));
@@ -120,7 +138,21 @@ fn resolve(args: &Args) -> Result<Inputs> {
 pub fn run(args: Args) -> Result<ExitCode> {
     let started = Instant::now();
     let inputs = resolve(&args)?;
-    let recon = read_model(&inputs.sfm).with_context(|| format!("reading the SfM model {}", inputs.sfm.display()))?;
+    let recon = match &args.nvm {
+        None => read_model(&inputs.sfm).with_context(|| format!("reading the SfM model {}", inputs.sfm.display()))?,
+        Some(nvm) => {
+            let intrinsics = match (&args.robotcar_intrinsics, &args.image_size, &inputs.database) {
+                (Some(dir), _, _) => NvmIntrinsics::RobotCarFolder(dir),
+                (None, Some(size), _) => {
+                    let (w, h) = size.split_once(['x', 'X']).and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?))).with_context(|| format!("--image-size {size}: expected WxH, e.g. 1024x1024"))?;
+                    NvmIntrinsics::ImageSize { width: w, height: h }
+                }
+                (None, None, Some(db)) => NvmIntrinsics::Database(db),
+                (None, None, None) => bail!("--nvm needs intrinsics: --database DB, --robotcar-intrinsics DIR or --image-size WxH"),
+            };
+            read_nvm(nvm, &intrinsics).with_context(|| format!("reading the NVM model {}", nvm.display()))?
+        }
+    };
     eprintln!("model {}: {} cameras, {} images, {} points", inputs.sfm.display(), recon.cameras.len(), recon.images.len(), recon.points.len());
 
     let mut source: Box<dyn FeatureSource> = match (&inputs.database, &inputs.features) {
@@ -177,7 +209,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             "features": inputs.features.as_ref().map(|p| p.display().to_string()),
             "labels": inputs.labels.as_ref().map(|p| p.display().to_string()),
             "global": inputs.global.as_ref().map(|p| p.display().to_string()),
-            "sfm_crc32": model_checksum(&inputs.sfm)?,
+            "sfm_crc32": if inputs.sfm.is_dir() { model_checksum(&inputs.sfm)? } else { format!("{:08x}", crc32fast::hash(&std::fs::read(&inputs.sfm)?)) },
         },
         "options": {
             "global_dims": args.global_dims,

@@ -3,13 +3,22 @@
 
 pub mod debug;
 
-use anyhow::{Result, bail};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
 use semloc::geometry::Camera;
 use semloc::map::Map;
 use semloc::matching::DescriptorKind;
 use semloc::pipeline::{LocalizeError, Localization, Mode};
 use serde_json::{Value, json};
 
+use crate::dataset::DatasetPaths;
+use crate::import::colmap_db::{ColmapDatabase, FeatureSource};
+use crate::import::global::read_global_descriptors;
+use crate::import::hloc_features::HlocFeatures;
+use crate::import::labels::{LabelFormat, label_path, read_label_png};
+use crate::import::text::{read_pairs, read_queries_with_intrinsics};
 use crate::model::{DescriptorData, LabelImage};
 
 /// One query with everything the localizer needs, loaded before the timed loop.
@@ -29,6 +38,106 @@ pub struct LoadedQuery {
     pub global: Option<Vec<f32>>,
     /// Candidate map images from a pairs file, if given.
     pub candidates: Option<Vec<u32>>,
+}
+
+/// Where a batch of queries comes from.
+#[derive(Clone, Debug, Default)]
+pub struct QuerySources {
+    /// hloc `queries_with_intrinsics.txt`.
+    pub queries: PathBuf,
+    /// COLMAP database with the queries' features.
+    pub database: Option<PathBuf>,
+    /// hloc features.h5 with the queries' features (when no database).
+    pub features: Option<PathBuf>,
+    /// Folder of query label PNGs (Cityscapes trainIds).
+    pub labels: Option<PathBuf>,
+    /// Global descriptors of the queries.
+    pub global: Option<PathBuf>,
+    /// Retrieval pairs (`query db` per line) instead of global descriptors.
+    pub pairs: Option<PathBuf>,
+    /// Refuse queries without a label image (the semantic mode needs them).
+    pub require_labels: bool,
+}
+
+impl QuerySources {
+    /// The sources of a dataset folder (see [`crate::dataset`]): its queries, database,
+    /// labels and global descriptors, where present.
+    pub fn for_dataset(dir: &Path, require_labels: bool) -> Self {
+        let d = DatasetPaths::new(dir);
+        let existing = |p: &Path| p.exists().then(|| p.to_path_buf());
+        Self {
+            queries: d.queries.clone(),
+            database: Some(d.database.clone()),
+            features: None,
+            labels: existing(&d.labels),
+            global: existing(&d.global),
+            pairs: None,
+            require_labels,
+        }
+    }
+}
+
+/// Loads every query of `sources` with its features (encoded as `map` stores its own),
+/// label image, global descriptor or candidates. Errors name the file and the query.
+pub fn load_queries<D: AsRef<[u8]>>(sources: &QuerySources, map: &Map<D>) -> Result<Vec<LoadedQuery>> {
+    let image_index: HashMap<&str, u32> = (0..map.images().len()).filter_map(|i| map.image_name(i).map(|n| (n, i as u32))).collect();
+    let queries_path = &sources.queries;
+    let labels_dir = &sources.labels;
+
+    let queries = read_queries_with_intrinsics(queries_path)?;
+    let mut source: Box<dyn FeatureSource> = match (&sources.database, &sources.features) {
+        (Some(db), _) => Box::new(ColmapDatabase::open(db)?),
+        (None, Some(h5)) => Box::new(HlocFeatures::open(h5)?),
+        (None, None) => bail!("give the queries' features: --database DB or --features H5 (or --dataset DIR)"),
+    };
+    let global = match &sources.global {
+        Some(p) => Some(read_global_descriptors(p).with_context(|| format!("reading global descriptors {}", p.display()))?),
+        None => None,
+    };
+    let global_rows: HashMap<&str, usize> = global.as_ref().map(|g| g.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect()).unwrap_or_default();
+    let mut pairs: HashMap<String, Vec<u32>> = HashMap::new();
+    if let Some(p) = &sources.pairs {
+        for (q, db) in read_pairs(p)? {
+            let idx = *image_index.get(db.as_str()).with_context(|| format!("{}: database image {db} is not in the map", p.display()))?;
+            pairs.entry(q).or_default().push(idx);
+        }
+    }
+    if global.is_none() && sources.pairs.is_none() {
+        bail!("give retrieval: --global PATH or --pairs FILE (or --dataset DIR with global descriptors)");
+    }
+
+    let kind = map.descriptor_kind();
+    let scale = map.meta().descriptor_scale.get();
+    let mut loaded = Vec::with_capacity(queries.len());
+    for q in &queries {
+        let camera = semloc::geometry::Camera::new(q.camera.model, q.camera.width as u32, q.camera.height as u32, &q.camera.params)
+            .with_context(|| format!("{}: query {}", queries_path.display(), q.name))?;
+        let features = source.features_by_name(&q.name).with_context(|| format!("features of query {}", q.name))?;
+        let descriptors = encode_descriptors(&features.descriptors, kind, scale).with_context(|| format!("descriptors of query {}", q.name))?;
+        let labels = match (labels_dir, sources.require_labels) {
+            (Some(dir), _) => {
+                let path = label_path(dir, &q.name);
+                if path.exists() {
+                    Some(read_label_png(&path, LabelFormat::TrainIds)?)
+                } else if sources.require_labels {
+                    bail!("label image {} of query {} is missing (the semantic mode needs it)", path.display(), q.name);
+                } else {
+                    None
+                }
+            }
+            (None, true) => bail!("the semantic mode needs query label images: give --labels DIR (or use --mode plain)"),
+            (None, _) => None,
+        };
+        let global = match (&global, global_rows.get(q.name.as_str())) {
+            (Some(g), Some(&row)) => Some(g.data[row * g.dim..(row + 1) * g.dim].to_vec()),
+            (Some(_), None) => bail!("global descriptors: no descriptor for query {}", q.name),
+            (None, _) => None,
+        };
+        let candidates = if sources.pairs.is_some() { Some(pairs.get(&q.name).cloned().unwrap_or_default()) } else { None };
+        loaded.push(LoadedQuery { name: q.name.clone(), camera, keypoints: features.keypoints, descriptors, labels, global, candidates });
+    }
+
+    Ok(loaded)
 }
 
 /// Encodes query descriptors the way the map stores its own: uint8 as they are, floats

@@ -1,0 +1,59 @@
+//! Shared fixture of the localizer tests: the `tiny` world of `map-tools synth`, packed,
+//! with its queries loaded, generated once per test binary in a temporary folder.
+
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use map_tools::localize::{LoadedQuery, QuerySources, load_queries};
+use map_tools::synth::{Size, SynthConfig, generate_and_write};
+use semloc::map::{Map, MappedFile};
+use semloc::pipeline::Query;
+use semloc::semantics::LabelView;
+
+/// The tiny world: dataset folder, packed map and loaded queries.
+pub struct Tiny {
+    /// Keeps the temporary folder alive.
+    _dir: tempfile::TempDir,
+    /// The dataset folder.
+    pub data: PathBuf,
+    /// The packed map file.
+    pub map_path: PathBuf,
+    /// The queries, with labels and global descriptors.
+    pub queries: Vec<LoadedQuery>,
+}
+
+/// The tiny world (seed 1), built on first use.
+pub fn tiny() -> &'static Tiny {
+    static TINY: OnceLock<Tiny> = OnceLock::new();
+    TINY.get_or_init(|| {
+        let dir = tempfile::tempdir().expect("temporary folder");
+        let data = dir.path().join("data");
+        generate_and_write(&SynthConfig::preset(Size::Tiny, 1), &data).expect("synth tiny");
+        let map_path = dir.path().join("tiny.semloc");
+        map_tools::cmd::pack::run(map_tools::cmd::pack::Args::for_dataset(&data, &map_path)).expect("pack tiny");
+        let map = Map::open(&map_path).expect("open tiny map");
+        let queries = load_queries(&QuerySources::for_dataset(&data, true), &map).expect("load tiny queries");
+        Tiny { _dir: dir, data, map_path, queries }
+    })
+}
+
+impl Tiny {
+    /// Opens the map (memory-mapped).
+    pub fn map(&self) -> Map<MappedFile> {
+        Map::open(&self.map_path).expect("open tiny map")
+    }
+}
+
+/// The localizer's view of a loaded query.
+pub fn query(q: &LoadedQuery) -> Query<'_> {
+    Query {
+        camera: q.camera,
+        keypoints: &q.keypoints,
+        descriptors: &q.descriptors,
+        global: q.global.as_deref(),
+        candidates: q.candidates.as_deref(),
+        labels: q.labels.as_ref().and_then(|l| LabelView::new(l.width, l.height, &l.data)),
+    }
+}

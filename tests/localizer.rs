@@ -1,0 +1,131 @@
+//! The localizer on the tiny synthetic world: determinism across runs and thread counts,
+//! typed errors for malformed queries, budgets and deadlines.
+
+mod common;
+
+use std::time::Duration;
+
+use semloc::geometry::{Camera, CameraModelId};
+use semloc::pipeline::{Capacities, Localizer, LocalizerConfig, Mode, Query, QueryError};
+use semloc::semantics::LabelView;
+
+fn config(threads: usize, mode: Mode) -> LocalizerConfig {
+    let mut c = LocalizerConfig::default();
+    c.threads = threads;
+    c.mode = mode;
+    c
+}
+
+#[test]
+fn same_pose_bit_for_bit_across_runs_and_thread_counts() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    for mode in [Mode::Semantic, Mode::Plain] {
+        let mut one = Localizer::new(&map, config(1, mode)).unwrap();
+        let mut two = Localizer::new(&map, config(2, mode)).unwrap();
+        for q in &tiny.queries {
+            let a = one.localize(&common::query(q)).unwrap();
+            let b = two.localize(&common::query(q)).unwrap();
+            let c = two.localize(&common::query(q)).unwrap();
+            let bits = |l: &semloc::pipeline::Localization| l.pose.map(|p| p.to_wxyz_t().map(f64::to_bits));
+            assert_eq!(bits(&a), bits(&b), "{}: 1 vs 2 threads", q.name);
+            assert_eq!(bits(&b), bits(&c), "{}: two runs", q.name);
+            assert_eq!((a.inliers, a.pooled_matches), (b.inliers, b.pooled_matches));
+            let scores = |l: &semloc::pipeline::Localization| l.candidates.iter().map(|c| (c.image, c.semantic_score, c.inliers)).collect::<Vec<_>>();
+            assert_eq!(scores(&a), scores(&b), "{}: candidates", q.name);
+        }
+    }
+}
+
+#[test]
+fn localizes_the_tiny_world_and_reports_every_stage() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let mut localizer = Localizer::new(&map, config(2, Mode::Semantic)).unwrap();
+    let mut ok = 0;
+    for q in &tiny.queries {
+        let r = localizer.localize(&common::query(q)).unwrap();
+        assert_eq!(r.candidates.len(), 30, "k = 30 candidates");
+        assert!(r.timings.total_us >= r.timings.final_ransac_us);
+        assert!(r.candidates.iter().any(|c| c.semantic_score > 0), "{}: semantic scores computed", q.name);
+        let weights: f64 = r.candidates.iter().map(|c| c.weight).sum();
+        assert!((weights - 1.0).abs() < 1e-9, "normalised weights sum to one, got {weights}");
+        ok += r.success() as usize;
+    }
+    assert!(ok * 2 > tiny.queries.len(), "most tiny queries localize ({ok}/{})", tiny.queries.len());
+    // Default capacities keep the workspace small enough for the vehicle (< 64 MiB).
+    assert!(localizer.workspace_bytes() < 64 << 20, "{} bytes", localizer.workspace_bytes());
+}
+
+#[test]
+fn malformed_queries_get_typed_errors() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let mut localizer = Localizer::new(&map, config(2, Mode::Semantic)).unwrap();
+    let q = &tiny.queries[0];
+    let good = common::query(q);
+    assert!(localizer.localize(&good).is_ok());
+    let err = |localizer: &mut Localizer<_>, query: &Query| localizer.localize(query).unwrap_err().to_string();
+    let check = |localizer: &mut Localizer<_>, query: Query, want: QueryError| {
+        let e = localizer.localize(&query).unwrap_err();
+        assert_eq!(e, want.into(), "{}", e);
+    };
+
+    let mut kps = q.keypoints.clone();
+    for bad in [f32::NAN, f32::INFINITY, -1.0, 1e6] {
+        kps[3] = [bad, 10.0];
+        check(&mut localizer, Query { keypoints: &kps, ..good }, QueryError::InvalidKeypoint { index: 3, width: q.camera.width, height: q.camera.height });
+    }
+    check(&mut localizer, Query { keypoints: &[], descriptors: &[], ..good }, QueryError::NoFeatures);
+    let short = &q.descriptors[..q.descriptors.len() - 1];
+    assert!(err(&mut localizer, &Query { descriptors: short, ..good }).contains("bytes"));
+    let global = q.global.as_ref().unwrap();
+    check(&mut localizer, Query { global: Some(&global[..10]), ..good }, QueryError::GlobalDimension { got: 10, expected: global.len() });
+    let nan_global: Vec<f32> = global.iter().map(|_| f32::NAN).collect();
+    check(&mut localizer, Query { global: Some(&nan_global), ..good }, QueryError::GlobalNotFinite);
+    check(&mut localizer, Query { global: None, candidates: None, ..good }, QueryError::NoRetrieval);
+    check(&mut localizer, Query { candidates: Some(&[u32::MAX]), ..good }, QueryError::InvalidCandidate(u32::MAX));
+    check(&mut localizer, Query { labels: None, ..good }, QueryError::NoSemantics);
+    // A label image of the wrong length cannot even be viewed.
+    assert!(LabelView::new(10, 10, &[0u8; 99]).is_none());
+    // An unknown or unusable camera model cannot become a query camera.
+    assert!(Camera::new(CameraModelId::Fov, 100, 100, &[1.0, 1.0, 50.0, 50.0, 0.1]).is_err());
+    // The localizer is still usable after refusals.
+    assert!(localizer.localize(&good).is_ok());
+}
+
+#[test]
+fn capacities_truncate_and_deadlines_degrade() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let q = &tiny.queries[0];
+    let mut c = config(2, Mode::Semantic);
+    let mut caps = Capacities::default();
+    caps.max_query_features = 100;
+    c.capacities = caps;
+    let mut small = Localizer::new(&map, c).unwrap();
+    let r = small.localize(&common::query(q)).unwrap();
+    assert_eq!(r.features_truncated as usize, q.keypoints.len() - 100);
+
+    let mut c = config(2, Mode::Semantic);
+    c.deadline = Some(Duration::ZERO);
+    let mut hurried = Localizer::new(&map, c).unwrap();
+    let r = hurried.localize(&common::query(q)).unwrap();
+    assert!(r.degraded, "a passed deadline marks the result degraded");
+    assert!(r.candidates.iter().all(|c| c.matches == 0), "no candidate processed after the deadline");
+}
+
+#[test]
+fn retrieval_mode_returns_the_top_database_pose() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let mut localizer = Localizer::new(&map, config(1, Mode::Retrieval)).unwrap();
+    for q in &tiny.queries {
+        let r = localizer.localize(&common::query(q)).unwrap();
+        let top = r.candidates[0].image as usize;
+        let local = map.images()[top].pose().unwrap();
+        let origin = map.meta().origin();
+        let expected = semloc::geometry::Pose::new(local.rotation, local.translation - local.rotation * origin);
+        assert_eq!(r.pose, Some(expected));
+    }
+}

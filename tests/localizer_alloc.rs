@@ -1,0 +1,46 @@
+//! `Localizer::localize` allocates nothing, with 1 and with 2 worker threads: a counting
+//! global allocator (stats_alloc, which counts on every thread) watches whole batches.
+//! One test in its own binary, so no other test allocates meanwhile.
+
+mod common;
+
+use semloc::pipeline::{Localizer, LocalizerConfig, Mode};
+use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
+use std::alloc::System;
+
+#[global_allocator]
+static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
+
+#[test]
+fn localize_does_not_allocate() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    // The counter counts (so zero below means something).
+    let probe = Region::new(GLOBAL);
+    std::hint::black_box(vec![0u8; 64]);
+    assert!(probe.change().allocations > 0);
+
+    for threads in [1, 2] {
+        for mode in [Mode::Semantic, Mode::Plain, Mode::Retrieval] {
+            let mut config = LocalizerConfig::default();
+            config.threads = threads;
+            config.mode = mode;
+            let mut localizer = Localizer::new(&map, config).unwrap();
+            // Warm-up: thread-local latches of the pool are set up on first use.
+            for q in &tiny.queries {
+                let _ = localizer.localize(&common::query(q));
+            }
+            let region = Region::new(GLOBAL);
+            let mut localized = 0;
+            for q in &tiny.queries {
+                let result = localizer.localize(&common::query(q)).unwrap();
+                localized += result.success() as usize;
+                drop(result);
+            }
+            let stats = region.change();
+            assert_eq!(stats.allocations, 0, "{threads} threads, {mode:?}: {stats:?}");
+            assert_eq!(stats.reallocations, 0, "{threads} threads, {mode:?}: {stats:?}");
+            assert!(localized > 0, "{mode:?} localized nothing");
+        }
+    }
+}
