@@ -27,7 +27,17 @@ pub fn write_atomically(dest: &Path, f: impl FnOnce(&mut BufWriter<File>) -> any
         bail!("cannot write {}: the folder {} does not exist", dest.display(), dir.display());
     }
     let prefix = format!(".{}.semloc.tmp", name.to_string_lossy());
-    let temp = tempfile::Builder::new().prefix(&prefix).tempfile_in(dir).with_context(|| {
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix);
+    // tempfile creates 0600 files; the renamed file must get what any new file gets
+    // (0666 less the umask, as `File::create`), or a runtime under another user cannot
+    // read the map.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    let temp = builder.tempfile_in(dir).with_context(|| {
         format!("cannot create a temporary file in {} (to write {})", dir.display(), dest.display())
     })?;
     // From here on, dropping `temp_path` (on any early return) deletes the temporary file.
