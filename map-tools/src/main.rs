@@ -15,8 +15,6 @@ enum Command {
     Pack(cmd::pack::Args),
     /// Print the contents and checksum status of a map file.
     Inspect(cmd::inspect::Args),
-    /// Solve absolute-pose problem files (`pnp v1`) with semloc's RANSAC.
-    Pnp(cmd::pnp::Args),
     /// Generate a RobotCar-Seasons-like synthetic dataset.
     Synth(cmd::synth::Args),
     /// Localize a batch of queries against a map.
@@ -34,7 +32,6 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Pack(a) => cmd::pack::run(a),
         Command::Inspect(a) => cmd::inspect::run(a),
-        Command::Pnp(a) => cmd::pnp::run(a),
         Command::Synth(a) => cmd::synth::run(a),
         Command::Localize(a) => cmd::localize::run(a),
         Command::Eval(a) => cmd::eval::run(a),

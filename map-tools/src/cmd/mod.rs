@@ -6,5 +6,4 @@ pub mod eval;
 pub mod inspect;
 pub mod localize;
 pub mod pack;
-pub mod pnp;
 pub mod synth;
