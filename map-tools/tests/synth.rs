@@ -2,7 +2,7 @@
 //! in their real formats (checked through their bytes, independently of the importers),
 //! the SfM model is consistent and reprojects, and generation is deterministic.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -326,28 +326,33 @@ fn same_seed_gives_identical_bytes() {
 
 #[test]
 fn aliased_modules_repeat_layout_and_appearance_in_different_surroundings() {
+    use map_tools::synth::world::{AliasSetting, BlockKind};
     let ds = generate(&SynthConfig::preset(Size::Tiny, 7)).unwrap();
     let world = &ds.world;
-    assert_eq!(world.aliases.len(), 3);
-    assert!(
-        world
-            .aliases
-            .iter()
-            .any(|a| a.kind == map_tools::synth::world::BlockKind::Park)
-    );
-    assert!(
-        world
-            .aliases
-            .iter()
-            .any(|a| a.kind == map_tools::synth::world::BlockKind::Built)
-    );
-    // Aliased landmarks come in copies: equal appearance keys, one per placement.
+    let cfg = &world.config;
+    assert_eq!(world.aliases.len(), (cfg.alias_groups * cfg.alias_copies) as usize);
+    for g in 0..cfg.alias_groups {
+        let copies: Vec<_> = world.aliases.iter().filter(|a| a.group == g).collect();
+        // Copies of one module: distinct blocks, each setting on a block of its kind, and
+        // (three copies) all three settings.
+        let settings: HashSet<AliasSetting> = copies.iter().map(|a| a.setting).collect();
+        assert_eq!(settings.len(), copies.len().min(3), "group {g}: {copies:?}");
+        let blocks: HashSet<(i32, i32)> = copies.iter().map(|a| (a.side.bi, a.side.bj)).collect();
+        assert_eq!(blocks.len(), copies.len());
+        for a in &copies {
+            assert_eq!(a.setting.block_kind(), a.kind);
+            assert_eq!(world.block(a.side.bi, a.side.bj), Some(a.kind));
+        }
+    }
+    assert!(world.aliases.iter().any(|a| a.kind == BlockKind::Park));
+    // Aliased landmarks come in copies: equal appearance keys, one per placement, and lit.
     let mut by_key: HashMap<u64, Vec<glam::DVec3>> = HashMap::new();
     for l in world.landmarks.iter().filter(|l| l.aliased) {
+        assert!(l.lit);
         by_key.entry(l.key).or_default().push(l.pos);
     }
-    assert!(by_key.len() >= 200, "{} aliased landmarks per copy", by_key.len());
-    assert!(by_key.values().all(|v| v.len() == 3));
+    assert!(by_key.len() >= 250, "{} aliased landmarks per group", by_key.len());
+    assert!(by_key.values().all(|v| v.len() == cfg.alias_copies as usize));
     // Same layout: heights equal across copies, positions far apart.
     for v in by_key.values() {
         assert!((v[0].z - v[1].z).abs() < 1e-9 && (v[0] - v[1]).length() > 30.0);
@@ -360,4 +365,89 @@ fn aliased_modules_repeat_layout_and_appearance_in_different_surroundings() {
         .filter(|k| matches!(k.source, map_tools::synth::features::Source::Landmark(l) if world.landmarks[l as usize].aliased))
         .count();
     assert!(aliased_obs > 2000, "{aliased_obs} observations of aliased modules");
+}
+
+/// The static, non-aliased landmarks beside an aliased copy (within 15 m of its centre
+/// along the facade line, up to 6 m in front and 4 m behind it), counted per class.
+fn surroundings(
+    world: &map_tools::synth::world::World,
+    a: &map_tools::synth::world::AliasPlacement,
+) -> HashMap<u8, usize> {
+    let f = world.config.alias_size[0] * 0.5;
+    let mut counts = HashMap::new();
+    for l in world.landmarks.iter().filter(|l| l.set == 0 && !l.aliased) {
+        let d = l.pos.truncate() - a.center;
+        // The facade line of a side runs along x (sides 0, 1) or y (sides 2, 3).
+        let (along, across) = if a.side.side < 2 { (d.x, d.y) } else { (d.y, d.x) };
+        let outward = if a.side.side % 2 == 0 { -across } else { across };
+        if along.abs() < f + 15.0 && outward > -4.0 && outward < 6.0 {
+            *counts.entry(l.class).or_insert(0) += 1;
+        }
+    }
+    counts
+}
+
+#[test]
+fn aliased_copies_differ_semantically_and_light_up_at_night() {
+    use map_tools::synth::conditions::condition_by_name;
+    use map_tools::synth::world::{AliasSetting, class};
+    let ds = generate(&SynthConfig::preset(Size::Tiny, 7)).unwrap();
+    let world = &ds.world;
+    for a in &world.aliases {
+        let c = surroundings(world, a);
+        let get = |k: u8| c.get(&k).copied().unwrap_or(0);
+        match a.setting {
+            // Neighbouring facades and a sidewalk; no trees, no terrain verge.
+            AliasSetting::Row => {
+                assert!(get(class::BUILDING) > 600 && get(class::SIDEWALK) > 8, "{a:?}: {c:?}");
+                assert_eq!(get(class::WALL) + get(class::TERRAIN), 0, "{a:?}: {c:?}");
+            }
+            // Trees and terrain; no facades, no sidewalk.
+            AliasSetting::Pavilion => {
+                assert!(get(class::VEGETATION) > 100 && get(class::TERRAIN) > 20, "{a:?}: {c:?}");
+                assert_eq!(get(class::SIDEWALK), 0, "{a:?}: {c:?}");
+            }
+            // Walls and a sidewalk; no neighbouring facades beside the module (only the
+            // end facades of corner buildings reach into the window).
+            AliasSetting::Yard => {
+                assert!(get(class::WALL) > 20 && get(class::SIDEWALK) > 8, "{a:?}: {c:?}");
+                assert!(get(class::BUILDING) < 300, "{a:?}: {c:?}");
+            }
+        }
+    }
+    // Lamps light their surroundings; most of the street is dark at night.
+    let statics: Vec<_> = world.landmarks.iter().filter(|l| l.set == 0 && !l.aliased).collect();
+    let lit = statics.iter().filter(|l| l.lit).count();
+    assert!(lit > 0 && lit * 3 < statics.len(), "{lit} of {} lit", statics.len());
+    let night = condition_by_name("night").unwrap();
+    assert!(night.unlit_detect < 0.3 && night.detect_prob * night.unlit_detect < 0.1);
+    // Night queries see mostly lit landmarks, database images mostly unlit ones.
+    let lit_share = |kps: &[map_tools::synth::features::Keypoint]| {
+        let (mut lit, mut all) = (0usize, 0usize);
+        for k in kps {
+            if let map_tools::synth::features::Source::Landmark(l) = k.source {
+                let l = &world.landmarks[l as usize];
+                if l.set == 0 {
+                    all += 1;
+                    lit += usize::from(l.lit);
+                }
+            }
+        }
+        lit as f64 / all.max(1) as f64
+    };
+    let night_index = map_tools::synth::conditions::condition_index("night").unwrap();
+    let night_kps: Vec<_> = ds
+        .queries
+        .iter()
+        .zip(&ds.query_keypoints)
+        .filter(|(q, _)| q.condition == night_index)
+        .flat_map(|(_, k)| k.iter().copied())
+        .collect();
+    let db_kps: Vec<_> = ds.db_keypoints.iter().flatten().copied().collect();
+    assert!(
+        lit_share(&night_kps) > 2.0 * lit_share(&db_kps),
+        "{} vs {}",
+        lit_share(&night_kps),
+        lit_share(&db_kps)
+    );
 }

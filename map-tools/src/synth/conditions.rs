@@ -21,6 +21,14 @@ pub struct Condition {
     pub vegetation_changed: bool,
     /// Extra factor on `detect_prob` for terrain landmarks (snow cover).
     pub terrain_detect: f64,
+    /// Extra factor on `detect_prob` for road and sidewalk landmarks (wet reflections,
+    /// snow cover).
+    pub ground_detect: f64,
+    /// Extra factor on `detect_prob` for static landmarks that are not lit (see
+    /// `Landmark::lit`: the illuminated chain-store fronts and the surfaces around street
+    /// lamps are lit). Below 1 where the light is poor or flat: low light at dawn and dusk,
+    /// darkness at night, rain; the lit, high-contrast fronts keep their features.
+    pub unlit_detect: f64,
     /// Maximum detection range as a fraction of the landmark's reference range.
     pub range_factor: f64,
     /// Standard deviation of descriptor noise, in uint8 descriptor units per dimension.
@@ -52,6 +60,8 @@ pub const REFERENCE: Condition = Condition {
     vegetation_detect: 1.0,
     vegetation_changed: false,
     terrain_detect: 1.0,
+    ground_detect: 1.0,
+    unlit_detect: 1.0,
     range_factor: 1.0,
     descriptor_noise: 4.0,
     keypoint_noise: 0.25,
@@ -78,6 +88,8 @@ const fn day(
         vegetation_detect: 0.8,
         vegetation_changed: false,
         terrain_detect: 1.0,
+        ground_detect: 1.0,
+        unlit_detect: 1.0,
         range_factor: 0.9,
         descriptor_noise,
         keypoint_noise: 0.6,
@@ -93,38 +105,62 @@ const fn day(
 
 /// The nine query conditions of RobotCar Seasons.
 pub const CONDITIONS: [Condition; 9] = [
-    day("dawn", 0.55, 16.0, 250, 0.45),
-    day("dusk", 0.6, 15.0, 220, 0.4),
-    day("OC-summer", 0.6, 14.0, 200, 0.4),
+    // Low sun or twilight: facades in shade or dim light, the lit store fronts bright.
+    Condition {
+        unlit_detect: 0.6,
+        ..day("dawn", 0.55, 16.0, 250, 0.45)
+    },
+    Condition {
+        unlit_detect: 0.6,
+        ..day("dusk", 0.6, 15.0, 220, 0.4)
+    },
+    // Summer foliage differs from the late-autumn reference.
+    Condition {
+        vegetation_detect: 0.5,
+        ..day("OC-summer", 0.6, 14.0, 200, 0.4)
+    },
     Condition {
         vegetation_detect: 0.15,
         vegetation_changed: true,
+        unlit_detect: 0.8,
         ..day("OC-winter", 0.55, 16.0, 250, 0.5)
     },
+    // Wet, reflecting ground; drops and dull light.
     Condition {
         range_factor: 0.75,
         label_confusion: 0.06,
+        terrain_detect: 0.5,
+        ground_detect: 0.3,
+        unlit_detect: 0.6,
         ..day("rain", 0.5, 17.0, 350, 0.5)
     },
+    // Snow on the ground and the trees.
     Condition {
         vegetation_detect: 0.2,
         vegetation_changed: true,
         terrain_detect: 0.1,
+        ground_detect: 0.1,
         range_factor: 0.8,
         label_confusion: 0.07,
+        unlit_detect: 0.8,
         ..day("snow", 0.45, 18.0, 350, 0.55)
     },
+    // Hard shadows move across facades.
     Condition {
         label_confusion: 0.06,
         label_boundary_px: 3,
+        unlit_detect: 0.8,
         ..day("sun", 0.45, 18.0, 300, 0.55)
     },
+    // Only lit surfaces keep features: store fronts and what the street lamps light.
     Condition {
         night: true,
-        detect_prob: 0.25,
+        detect_prob: 0.5,
         vegetation_detect: 0.3,
         vegetation_changed: false,
         terrain_detect: 0.3,
+        ground_detect: 1.0,
+        unlit_detect: 0.15,
         range_factor: 0.65,
         descriptor_noise: 30.0,
         keypoint_noise: 1.0,
@@ -139,10 +175,12 @@ pub const CONDITIONS: [Condition; 9] = [
     },
     Condition {
         night: true,
-        detect_prob: 0.22,
+        detect_prob: 0.45,
         vegetation_detect: 0.3,
         vegetation_changed: false,
         terrain_detect: 0.3,
+        ground_detect: 0.3,
+        unlit_detect: 0.12,
         range_factor: 0.6,
         descriptor_noise: 33.0,
         keypoint_noise: 1.0,

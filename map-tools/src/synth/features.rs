@@ -180,6 +180,12 @@ pub fn observe(landmarks: &[Landmark], grid: &LandmarkGrid, scene: &Scene, view:
         if l.class == class::TERRAIN {
             p_detect *= cond.terrain_detect;
         }
+        if l.class == class::ROAD || l.class == class::SIDEWALK {
+            p_detect *= cond.ground_detect;
+        }
+        if !l.lit {
+            p_detect *= cond.unlit_detect;
+        }
         if rng.next_f64() >= p_detect {
             continue;
         }

@@ -25,6 +25,10 @@ fn class_weight(c: u8) -> f32 {
     }
 }
 
+/// Weight of the words of aliased modules: retrieval descriptors attend to distinctive,
+/// high-contrast structures such as store signage.
+pub const SIGNAGE_WEIGHT: f32 = 2.5;
+
 /// Weight of a clutter feature's word.
 pub const CLUTTER_WEIGHT: f32 = 0.5;
 
@@ -62,7 +66,12 @@ pub fn global_descriptor(
         match kp.source {
             Source::Landmark(i) => {
                 if let Some(l) = landmarks.get(i as usize) {
-                    add_word(&mut g, appearance_key(l, cond), class_weight(l.class));
+                    let w = if l.aliased {
+                        SIGNAGE_WEIGHT
+                    } else {
+                        class_weight(l.class)
+                    };
+                    add_word(&mut g, appearance_key(l, cond), w);
                 }
             }
             Source::Clutter(k) => add_word(&mut g, k, CLUTTER_WEIGHT),

@@ -8,8 +8,8 @@
 //! the world is documented in `docs/synthetic-world.md`.
 //!
 //! - [`scene`]: boxes, cylinders, the ground plane, a uniform grid and ray casting.
-//! - [`world`]: blocks, facades (with aliased modules), furniture, trees, cars, people,
-//!   landmarks.
+//! - [`world`]: blocks, facades (with aliased store fronts in three settings), walls,
+//!   furniture, trees, cars, people, landmarks (lit ones included).
 //! - [`trajectory`]: the route and the database and query drives.
 //! - [`conditions`]: the table of what each capture condition changes.
 //! - [`features`]: detection, keypoints, descriptors.
@@ -100,9 +100,9 @@ impl SynthConfig {
     pub fn preset(size: Size, seed: u64) -> Self {
         // Tiny halves the facade density to stay fast in the dev profile (unit tests).
         let (bx, by, columns, spacing, conditions, per_condition, label_scale, aliases, facade_density) = match size {
-            Size::Tiny => (1, 1, false, 2.0, vec![2, 7], 6, 4, (1, 3), 2.0),
-            Size::Small => (2, 2, true, 1.6, (0..9).collect(), 20, 4, (3, 3), 4.0),
-            Size::City => (10, 10, true, 1.6, (0..9).collect(), 150, 8, (40, 3), 4.5),
+            Size::Tiny => (1, 1, false, 2.0, vec![2, 7], 12, 4, (2, 3), 2.0),
+            Size::Small => (2, 2, true, 1.6, (0..9).collect(), 20, 4, (3, 5), 4.0),
+            Size::City => (10, 10, true, 1.6, (0..9).collect(), 150, 8, (40, 5), 4.5),
         };
         SynthConfig {
             seed,
@@ -116,7 +116,8 @@ impl SynthConfig {
                 facade_density,
                 alias_groups: aliases.0,
                 alias_copies: aliases.1,
-                alias_size: [24.0, 10.0],
+                alias_size: [20.0, 8.0],
+                alias_density: 1.0,
             },
             drive: DriveConfig {
                 db_spacing: spacing,

@@ -30,6 +30,8 @@ pub mod class {
     pub const VEGETATION: u8 = 8;
     /// terrain
     pub const TERRAIN: u8 = 9;
+    /// wall
+    pub const WALL: u8 = 3;
     /// sky
     pub const SKY: u8 = 10;
     /// person
@@ -61,6 +63,9 @@ pub struct WorldConfig {
     pub alias_copies: u32,
     /// Width and height of an aliased module, metres.
     pub alias_size: [f64; 2],
+    /// Feature density on aliased modules (chain-store fronts: glazing and cladding with
+    /// few but high-contrast, lit features), landmarks per square metre.
+    pub alias_density: f64,
 }
 
 impl WorldConfig {
@@ -95,6 +100,33 @@ pub struct SideRef {
     pub side: u8,
 }
 
+/// The surroundings of one copy of an aliased module. The copies of a module cycle
+/// through the settings, so that the map around a wrong copy projects onto other classes
+/// than the query sees (what the semantic score measures).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum AliasSetting {
+    /// In a built row: neighbouring facades, sidewalk, lamps and signs.
+    Row,
+    /// A free-standing pavilion in a park: terrain verge and trees on both sides.
+    Pavilion,
+    /// A stand-alone store behind a low boundary wall on a built block (a retail yard):
+    /// wall and open sky beside it, sidewalk, lamps and signs in front.
+    Yard,
+}
+
+impl AliasSetting {
+    /// The settings in the order the copies of a module take them.
+    pub const CYCLE: [AliasSetting; 3] = [AliasSetting::Row, AliasSetting::Pavilion, AliasSetting::Yard];
+
+    /// The block kind the setting needs.
+    pub fn block_kind(self) -> BlockKind {
+        match self {
+            AliasSetting::Row | AliasSetting::Yard => BlockKind::Built,
+            AliasSetting::Pavilion => BlockKind::Park,
+        }
+    }
+}
+
 /// Where an aliased module was placed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AliasPlacement {
@@ -104,9 +136,23 @@ pub struct AliasPlacement {
     pub side: SideRef,
     /// The kind of block around it.
     pub kind: BlockKind,
+    /// Its surroundings.
+    pub setting: AliasSetting,
+    /// Distance of the module's left end from the left end of the side (seen from the
+    /// street), metres.
+    pub offset: f64,
     /// Centre of the module's facade on the ground.
     pub center: DVec2,
 }
+
+/// Static surfaces closer than this to a street lamp (on the ground) are lit at night, metres.
+pub const LAMP_LIGHT_RADIUS: f64 = 4.0;
+
+/// Height of a yard's boundary wall, metres.
+pub const YARD_WALL_HEIGHT: f64 = 2.2;
+
+/// Feature density on boundary walls, landmarks per square metre.
+pub const WALL_DENSITY: f64 = 1.5;
 
 /// Who owns a landmark: the static world, or the dynamic objects of one capture.
 pub const SET_STATIC: u8 = 0;
@@ -128,6 +174,9 @@ pub struct Landmark {
     pub set: u8,
     /// Whether the landmark belongs to an aliased module (its appearance repeats).
     pub aliased: bool,
+    /// Whether the surface is lit at night: the aliased modules (illuminated chain-store
+    /// fronts) and static surfaces within [`LAMP_LIGHT_RADIUS`] of a street lamp.
+    pub lit: bool,
     /// Appearance key: descriptor and visual word derive from it. Copies of an aliased
     /// module share keys.
     pub key: u64,
@@ -274,6 +323,8 @@ struct Builder<'a> {
     prims: Vec<Primitive>,
     dynamic: Vec<Vec<Primitive>>,
     landmarks: Vec<Landmark>,
+    /// Street lamp positions on the ground.
+    lamps: Vec<DVec2>,
 }
 
 impl Builder<'_> {
@@ -284,9 +335,37 @@ impl Builder<'_> {
             class,
             set,
             aliased,
+            lit: aliased,
             key,
             range,
         });
+    }
+
+    /// A boundary wall along a side between `u0` and `u1`, with features on its street face.
+    fn wall(&mut self, f: &SideFrame, u0: f64, u1: f64, key: u64) {
+        let a = f.start + f.along * u0;
+        let b = f.start + f.along * u1 - f.normal * 0.3;
+        self.prims.push(Primitive {
+            shape: axis_box(a, b, 0.0, YARD_WALL_HEIGHT),
+            class: class::WALL,
+        });
+        let mut rng = SplitMix64::new(mix(key, 0x3A11));
+        let count = ((u1 - u0) * YARD_WALL_HEIGHT * WALL_DENSITY).round() as usize;
+        let n = DVec3::new(f.normal.x, f.normal.y, 0.0);
+        for k in 0..count {
+            let g = f.start + f.along * uniform(&mut rng, u0 + 0.05, u1 - 0.05);
+            let z = uniform(&mut rng, 0.2, YARD_WALL_HEIGHT - 0.05);
+            let range = uniform(&mut rng, 10.0, 35.0) as f32;
+            self.landmark(
+                DVec3::new(g.x, g.y, z),
+                n,
+                class::WALL,
+                SET_STATIC,
+                mix(key, k as u64),
+                range,
+                false,
+            );
+        }
     }
 
     /// Facade module: points on the face `origin + u * along + v * up`, `u in [0, w]`,
@@ -294,7 +373,12 @@ impl Builder<'_> {
     #[allow(clippy::too_many_arguments)]
     fn facade(&mut self, origin: DVec2, along: DVec2, normal: DVec2, w: f64, h: f64, module_key: u64, aliased: bool) {
         let mut rng = SplitMix64::new(mix(module_key, 0xFACADE));
-        let count = (w * h * self.cfg.facade_density).round() as usize;
+        let density = if aliased {
+            self.cfg.alias_density
+        } else {
+            self.cfg.facade_density
+        };
+        let count = (w * h * density).round() as usize;
         // Windows: a regular grid of openings whose corners attract features, plus texture.
         let win_dx = uniform(&mut rng, 2.5, 4.0);
         let win_dz = uniform(&mut rng, 2.8, 3.6);
@@ -568,8 +652,8 @@ pub fn build_world(cfg: &WorldConfig, seed: u64, route_edges: &[((i32, i32), (i3
     let mut kinds: Vec<Option<BlockKind>> = vec![None; (nbx * nby) as usize];
     let block_index = |bi: i32, bj: i32| ((bj + 1) * nbx + (bi + 1)) as usize;
 
-    // Aliased modules: each group on `alias_copies` route-facing sides of distinct blocks,
-    // alternating built and park surroundings.
+    // Aliased modules: each group on `alias_copies` route-facing sides of distinct blocks
+    // and streets, in different surroundings (see `AliasSetting`).
     let mut candidates: Vec<SideRef> = Vec::new();
     for bj in -1..=cfg.route_blocks_y as i32 {
         for bi in -1..=cfg.route_blocks_x as i32 {
@@ -585,36 +669,63 @@ pub fn build_world(cfg: &WorldConfig, seed: u64, route_edges: &[((i32, i32), (i3
         let j = rng.below(i as u32 + 1) as usize;
         candidates.swap(i, j);
     }
-    let mut aliases = Vec::new();
-    let mut used_blocks: Vec<(i32, i32)> = Vec::new();
-    // Copies stand on distinct blocks and distinct streets (never two in one view).
-    let mut used_streets = Vec::new();
+    let [alias_w, alias_h] = cfg.alias_size;
+    let mut aliases: Vec<AliasPlacement> = Vec::new();
     for group in 0..cfg.alias_groups {
-        let mut copy = 0u32;
-        for s in candidates.iter() {
-            if copy == cfg.alias_copies {
-                break;
-            }
-            if used_blocks.contains(&(s.bi, s.bj)) || used_streets.contains(&side_street(*s)) {
-                continue;
-            }
-            used_blocks.push((s.bi, s.bj));
-            used_streets.push(side_street(*s));
-            let kind = if copy % 2 == 0 {
-                BlockKind::Built
-            } else {
-                BlockKind::Park
+        // Copies of one module stand on distinct blocks and distinct streets (never two in
+        // one view); a side holds one module. Copy `c` takes setting `(group + c) % 3`,
+        // on a block whose kind fits it (any side if no such block is left).
+        let mut group_blocks: Vec<(i32, i32)> = Vec::new();
+        let mut group_streets = Vec::new();
+        for copy in 0..cfg.alias_copies {
+            let wanted = AliasSetting::CYCLE[((group + copy) % 3) as usize];
+            let free = |s: &SideRef| {
+                !aliases.iter().any(|a| a.side == *s)
+                    && !group_blocks.contains(&(s.bi, s.bj))
+                    && !group_streets.contains(&side_street(*s))
             };
+            let kind_of = |s: &SideRef| kinds[block_index(s.bi, s.bj)];
+            let strict = candidates
+                .iter()
+                .find(|s| free(s) && kind_of(s).is_none_or(|k| k == wanted.block_kind()));
+            let (s, setting) = match strict {
+                Some(s) => (*s, wanted),
+                None => match candidates.iter().find(|s| free(s)) {
+                    Some(s) => {
+                        let setting = match kind_of(s) {
+                            Some(BlockKind::Park) => AliasSetting::Pavilion,
+                            _ if wanted == AliasSetting::Pavilion => AliasSetting::Row,
+                            _ => wanted,
+                        };
+                        (*s, setting)
+                    }
+                    None => break,
+                },
+            };
+            group_blocks.push((s.bi, s.bj));
+            group_streets.push(side_street(s));
+            let kind = setting.block_kind();
             kinds[block_index(s.bi, s.bj)] = Some(kind);
-            let f = side_frame(cfg, *s);
-            let center = f.start + f.along * (0.5 * f.length);
+            let f = side_frame(cfg, s);
+            // Off-centre, so the neighbours and the cross streets sit elsewhere in the view;
+            // on the west and east sides of a built block clear of the corner buildings
+            // (at most 16 m deep) of the south and north rows.
+            let margin = if kind == BlockKind::Built && s.side >= 2 {
+                16.5
+            } else {
+                4.0
+            };
+            let hi = (f.length - alias_w - margin).max(margin);
+            let offset = uniform(&mut rng, margin.min(hi), hi);
+            let center = f.start + f.along * (offset + 0.5 * alias_w);
             aliases.push(AliasPlacement {
                 group,
-                side: *s,
+                side: s,
                 kind,
+                setting,
+                offset,
                 center,
             });
-            copy += 1;
         }
     }
     let blocks: Vec<BlockKind> = kinds
@@ -636,8 +747,8 @@ pub fn build_world(cfg: &WorldConfig, seed: u64, route_edges: &[((i32, i32), (i3
         prims: Vec::new(),
         dynamic: vec![Vec::new(); usize::from(sets)],
         landmarks: Vec::new(),
+        lamps: Vec::new(),
     };
-    let [alias_w, alias_h] = cfg.alias_size;
     for bj in -1..=cfg.route_blocks_y as i32 {
         for bi in -1..=cfg.route_blocks_x as i32 {
             let kind = blocks[block_index(bi, bj)];
@@ -662,7 +773,7 @@ pub fn build_world(cfg: &WorldConfig, seed: u64, route_edges: &[((i32, i32), (i3
                     };
                     (d_start, f.length - d_end)
                 };
-                let alias_span = alias.map(|_| (0.5 * (f.length - alias_w), 0.5 * (f.length + alias_w)));
+                let alias_span = alias.map(|a| (a.offset, a.offset + alias_w));
                 if let (Some(a), Some((a0, _))) = (alias, alias_span) {
                     let depth = 10.0;
                     b.building(
@@ -682,7 +793,14 @@ pub fn build_world(cfg: &WorldConfig, seed: u64, route_edges: &[((i32, i32), (i3
                             Some((a0, a1)) => vec![(u_lo, a0), (a1, u_hi)],
                             None => vec![(u_lo, u_hi)],
                         };
+                        let yard = alias.is_some_and(|a| a.setting == AliasSetting::Yard);
                         for (si, (s0, s1)) in spans.into_iter().enumerate() {
+                            if yard {
+                                if s1 - s0 > 0.5 {
+                                    b.wall(&f, s0, s1, mix(side_key, 0x3A + si as u64));
+                                }
+                                continue;
+                            }
                             let mut u = s0;
                             let mut seg = 0u64;
                             while s1 - u > 0.5 {
@@ -735,11 +853,9 @@ pub fn build_world(cfg: &WorldConfig, seed: u64, route_edges: &[((i32, i32), (i3
                         let kerb = cfg.sidewalk_width - 0.4;
                         let mut u = uniform(&mut brng, 3.0, 20.0);
                         while u < f.length - 2.0 {
-                            b.pole(
-                                f.start + f.along * u + f.normal * kerb,
-                                7.0,
-                                mix(side_key, mix(3, u.to_bits())),
-                            );
+                            let at = f.start + f.along * u + f.normal * kerb;
+                            b.pole(at, 7.0, mix(side_key, mix(3, u.to_bits())));
+                            b.lamps.push(at);
                             u += uniform(&mut brng, 18.0, 30.0);
                         }
                         let mut u = uniform(&mut brng, 5.0, 30.0);
@@ -829,9 +945,11 @@ pub fn build_world(cfg: &WorldConfig, seed: u64, route_edges: &[((i32, i32), (i3
     let Builder {
         prims,
         dynamic,
-        landmarks,
+        mut landmarks,
+        lamps,
         ..
     } = b;
+    mark_lamp_lit(&mut landmarks, &lamps);
     World {
         config: cfg.clone(),
         blocks,
@@ -840,6 +958,32 @@ pub fn build_world(cfg: &WorldConfig, seed: u64, route_edges: &[((i32, i32), (i3
         landmarks,
         aliases,
         route_edges: route_edges.to_vec(),
+    }
+}
+
+/// Marks the static landmarks within [`LAMP_LIGHT_RADIUS`] (on the ground) of a lamp as lit.
+fn mark_lamp_lit(landmarks: &mut [Landmark], lamps: &[DVec2]) {
+    let lamp_marks: Vec<Landmark> = lamps
+        .iter()
+        .map(|&g| Landmark {
+            pos: DVec3::new(g.x, g.y, 0.0),
+            normal: DVec3::Z,
+            class: class::POLE,
+            set: SET_STATIC,
+            aliased: false,
+            lit: true,
+            key: 0,
+            range: 0.0,
+        })
+        .collect();
+    let grid = LandmarkGrid::new(&lamp_marks, 8.0);
+    for l in landmarks.iter_mut().filter(|l| l.set == SET_STATIC && !l.lit) {
+        let g = l.pos.truncate();
+        let mut lit = false;
+        grid.for_each_near(g, LAMP_LIGHT_RADIUS, |i| {
+            lit |= (lamp_marks[i as usize].pos.truncate() - g).length() < LAMP_LIGHT_RADIUS;
+        });
+        l.lit = lit;
     }
 }
 
