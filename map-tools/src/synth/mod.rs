@@ -102,7 +102,7 @@ impl SynthConfig {
         let (bx, by, columns, spacing, conditions, per_condition, label_scale, aliases, facade_density) = match size {
             Size::Tiny => (1, 1, false, 2.0, vec![2, 7], 12, 4, (2, 3), 2.0),
             Size::Small => (2, 2, true, 1.6, (0..9).collect(), 20, 4, (3, 5), 4.0),
-            Size::City => (10, 10, true, 1.6, (0..9).collect(), 150, 8, (40, 5), 4.5),
+            Size::City => (10, 10, true, 1.6, (0..9).collect(), 150, 8, (40, 5), 5.5),
         };
         SynthConfig {
             seed,
