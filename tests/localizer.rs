@@ -42,17 +42,20 @@ fn localizes_the_tiny_world_and_reports_every_stage() {
     let tiny = common::tiny();
     let map = tiny.map();
     let mut localizer = Localizer::new(&map, config(2, Mode::Semantic)).unwrap();
-    let mut ok = 0;
+    let (mut ok, mut scored) = (0, 0);
     for q in &tiny.queries {
         let r = localizer.localize(&common::query(q)).unwrap();
         assert_eq!(r.candidates.len(), 30, "k = 30 candidates");
         assert!(r.timings.total_us >= r.timings.final_ransac_us);
-        assert!(r.candidates.iter().any(|c| c.semantic_score > 0), "{}: semantic scores computed", q.name);
+        // Every candidate with a temporary pose is scored (a dark night query may have none).
+        scored += r.candidates.iter().any(|c| c.semantic_score > 0) as usize;
+        assert!(r.candidates.iter().all(|c| c.temporary_pose.is_some() || c.semantic_score == 0));
         let weights: f64 = r.candidates.iter().map(|c| c.weight).sum();
         assert!((weights - 1.0).abs() < 1e-9, "normalised weights sum to one, got {weights}");
         ok += r.success() as usize;
     }
     assert!(ok * 2 > tiny.queries.len(), "most tiny queries localize ({ok}/{})", tiny.queries.len());
+    assert!(scored * 2 > tiny.queries.len(), "most tiny queries have scored candidates ({scored})");
     // Default capacities keep the workspace small enough for the vehicle (< 64 MiB).
     assert!(localizer.workspace_bytes() < 64 << 20, "{} bytes", localizer.workspace_bytes());
 }

@@ -201,7 +201,12 @@ pub fn observe(landmarks: &[Landmark], grid: &LandmarkGrid, scene: &Scene, view:
         if n.length() > limit {
             n *= limit / n.length();
         }
-        let xy = [(px.x + n.x) as f32, (px.y + n.y) as f32];
+        let (x, y) = (px.x + n.x, px.y + n.y);
+        // A detector never reports a keypoint outside its image.
+        if x < 0.5 || y < 0.5 || x > w - 0.5 || y > h - 0.5 {
+            continue;
+        }
+        let xy = [x as f32, y as f32];
         let orientation = (SplitMix64::new(mix(l.key, 0x0A)).next_f64() * std::f64::consts::TAU) as f32;
         let scale = (focal * 0.012 * f64::from(l.range) / dist).clamp(1.6, 16.0) as f32;
         kps.push(Keypoint {
