@@ -10,9 +10,11 @@
 //! - [`synth`]: the generated RobotCar-Seasons-like world.
 //! - [`eval`]: the benchmark's pose errors and tables.
 //! - [`plot`]: small PNG plots (cumulative curves, bar charts) with an embedded font.
+//! - [`bench`]: latency percentiles, the worst-case query and the p99 gate of `map-tools bench`.
 //! - [`cmd`]: one file per subcommand.
 
 pub mod atomic;
+pub mod bench;
 pub mod cmd;
 pub mod dataset;
 pub mod eval;

@@ -1,12 +1,292 @@
-//! `map-tools bench` (not built yet).
+//! `map-tools bench`: the localizer's latency distribution on a dataset's queries, per
+//! stage, for 1 and 2 threads, with the adversarial worst case beside it, and a p99 gate
+//! against a committed baseline.
+//!
+//! Protocol: the queries are loaded first (not timed); each thread count gets its own
+//! localizer (default capacities, `--k` candidates), a warm-up pass over the first
+//! `--warmup` queries, then `--repeats` passes over every query. Each statistic is the
+//! median over the repeats of that pass's nearest-rank percentile, so one noisy pass on a
+//! shared machine does not move it. Stage semantics: see [`crate::bench::STAGES`].
+//!
+//! Memory: `peak_rss_beyond_map_bytes` is `VmHWM` (the peak resident set of the process,
+//! from `/proc/self/status`) minus the map file's size. The map is verified after opening,
+//! which reads every page of it, so the whole file is resident and counted in `VmHWM`;
+//! what remains is the heap (the localizers' workspaces, the loaded queries, which the
+//! report gives separately as `loaded_queries_bytes`), the stacks and the binary. It is
+//! read before the machine limits are measured (their buffers would count).
 
+use std::io::Write;
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use semloc::map::Map;
+use semloc::matching::{DescriptorKind, peak_fma_rate, peak_madd_rate};
+use semloc::pipeline::{Localizer, LocalizerConfig, Mode};
+use serde_json::{Value, json};
+
+use crate::bench::{Pass, Percentiles, STAGES, compare_p99, machine, object, proc_status_bytes, read_bandwidth, run_pass, worst_case_query};
+use crate::localize::{LoadedQuery, QuerySources, load_queries};
 
 /// Arguments of `map-tools bench`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// The packed map.
+    #[arg(long, value_name = "MAP")]
+    pub map: PathBuf,
+    /// A dataset folder: queries_with_intrinsics.txt, database.db, labels/, global descriptors.
+    #[arg(long, value_name = "DIR")]
+    pub dataset: PathBuf,
+    /// Worker threads: 1 or 2 (default: both, 1 first).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=2))]
+    pub threads: Option<u32>,
+    /// Candidates per query.
+    #[arg(long, default_value_t = 30)]
+    pub k: usize,
+    /// Write the report as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    pub out: Option<PathBuf>,
+    /// A previous report: exit with status 2 when a p99 regressed beyond the tolerance.
+    #[arg(long, value_name = "FILE.json")]
+    pub baseline: Option<PathBuf>,
+    /// Relative p99 growth allowed by the gate.
+    #[arg(long, default_value_t = 0.10)]
+    pub tolerance: f64,
+    /// Absolute p99 growth, microseconds, below which the gate ignores a stage (timer and
+    /// scheduler noise on stages of a few tens of microseconds).
+    #[arg(long, default_value_t = 100)]
+    pub min_delta_us: u64,
+    /// Timed passes over every query; statistics are medians over them.
+    #[arg(long, default_value_t = 3)]
+    pub repeats: usize,
+    /// Queries localized before timing (page faults, caches, the thread pool).
+    #[arg(long, default_value_t = 32)]
+    pub warmup: usize,
+    /// Keypoints of the adversarial worst-case query. The default, 2048, is the query
+    /// feature bound of the benchmark (the localizer's own capacity is 8192).
+    #[arg(long, default_value_t = 2048)]
+    pub worst_features: usize,
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`map-tools bench` is not built yet")
+pub fn run(args: Args) -> Result<ExitCode> {
+    if args.repeats == 0 {
+        bail!("--repeats must be at least 1");
+    }
+    if !(args.tolerance >= 0.0) {
+        bail!("--tolerance must be a non-negative fraction (0.10 = 10%)");
+    }
+    let threads: Vec<usize> = match args.threads {
+        Some(t) => vec![t as usize],
+        None => vec![1, 2],
+    };
+    let started = Instant::now();
+    let machine = machine();
+    let map = Map::open(&args.map).with_context(|| format!("opening map {}", args.map.display()))?;
+    // Reads every page: the whole map is resident, which the memory figure relies on.
+    map.verify().with_context(|| format!("verifying map {}", args.map.display()))?;
+    let map_bytes = map.as_bytes().len() as u64;
+    let sources = QuerySources::for_dataset(&args.dataset);
+    let queries = load_queries(&sources, &map, Mode::Semantic)?;
+    if queries.is_empty() {
+        bail!("{}: the dataset has no queries", args.dataset.display());
+    }
+    let loaded_bytes: usize = queries.iter().map(LoadedQuery::heap_bytes).sum();
+    let max_features = queries.iter().map(|q| q.keypoints.len()).max().unwrap_or(0);
+    let first = &queries[0];
+    let label_size = first.labels.as_ref().map_or((1, 1), |l| (l.width, l.height));
+    let worst = worst_case_query(&map, first.camera, label_size, args.worst_features, 0xBAD_C0DE);
+
+    let mut per_thread = Vec::new();
+    let mut worst_cases = Vec::new();
+    let mut kernel = None;
+    let mut summaries = Vec::new();
+    for &t in &threads {
+        let mut config = LocalizerConfig::default();
+        config.threads = t;
+        config.k = args.k;
+        let mut localizer = Localizer::new(&map, config).context("building the localizer")?;
+        kernel = Some(localizer.kernel());
+        let k = localizer.config().k;
+        let k_max = localizer.config().capacities.max_candidates;
+        eprintln!("bench: {} queries, {t} thread(s), k = {k}, {} repeat(s)", queries.len(), args.repeats);
+        run_pass(&mut localizer, &map, &queries[..args.warmup.min(queries.len())]);
+        let passes: Vec<Pass> = (0..args.repeats).map(|_| run_pass(&mut localizer, &map, &queries)).collect();
+        let stats: Vec<Percentiles> = (0..STAGES.len()).map(|s| Percentiles::median_of(&passes.iter().map(|p| p.percentiles()[s]).collect::<Vec<_>>())).collect();
+        let qps = median(passes.iter().map(|p| p.stages.len() as f64 / p.wall_secs.max(1e-9)).collect());
+        let pass = &passes[passes.len() / 2];
+        let stage_secs = |name: &str| STAGES.iter().position(|s| *s == name).map_or(0.0, |i| pass.stage_sum(i) as f64 * 1e-6);
+        let matching_rate = pass.matching_madds / stage_secs("matching").max(1e-9);
+        let retrieval_secs = stage_secs("retrieval").max(1e-9);
+        let workspace = localizer.workspace_bytes();
+
+        // The worst case: at the run's k and at the largest k the capacities allow.
+        let mut cases = Vec::new();
+        for case_k in [k, k_max] {
+            localizer.set_k(case_k);
+            let mut runs = Vec::new();
+            let mut last = None;
+            for _ in 0..args.repeats.max(1) {
+                let q = worst.as_query();
+                let t0 = Instant::now();
+                let result = localizer.localize(&q).context("the worst-case query was refused")?;
+                runs.push(t0.elapsed().as_micros() as u64);
+                last = Some(result);
+            }
+            let end_to_end = Percentiles::of(&runs).p50;
+            let loc = last.context("no worst-case run")?;
+            let st = crate::bench::stage_values(&loc.timings, end_to_end);
+            let stages = object(STAGES.iter().zip(st).map(|(s, v)| (s.to_string(), json!(v))));
+            cases.push(json!({
+                "k": case_k,
+                "features": worst.keypoints.len(),
+                "end_to_end_us": end_to_end,
+                "stages_us": stages,
+                "final_iterations": loc.iterations,
+                "final_stopped_by": loc.stopped_by.map(|s| format!("{s:?}")),
+                "pooled_matches": loc.pooled_matches,
+                "localized": loc.success(),
+                "ratio_to_p99": end_to_end as f64 / stats[STAGES.len() - 1].p99.max(1) as f64,
+            }));
+        }
+        localizer.set_k(k);
+        worst_cases.push((t.to_string(), Value::Array(cases)));
+
+        summaries.push((t, stats.clone(), qps));
+        let stages_json = object(STAGES.iter().zip(&stats).map(|(s, p)| (s.to_string(), p.to_json())));
+        per_thread.push((
+            t.to_string(),
+            json!({
+                "stages": stages_json,
+                "qps": qps,
+                "workspace_bytes": workspace,
+                "queries": pass.stages.len(),
+                "localized": pass.localized,
+                "refused": pass.refused,
+                "k": k,
+                "matching_madd_per_s_per_core": matching_rate,
+                "retrieval_fma_per_s": pass.retrieval_fmas / retrieval_secs,
+                "retrieval_bytes_per_s": pass.retrieval_bytes / retrieval_secs,
+                "final_ransac_us_per_iteration": stage_secs("final_ransac") * 1e6 / (pass.final_iterations.max(1) as f64),
+            }),
+        ));
+    }
+    let peak_rss = proc_status_bytes("VmHWM");
+    let beyond_map = peak_rss.map(|p| p.saturating_sub(map_bytes));
+
+    // Machine limits, measured in this run (after the memory reading: their buffers would count).
+    let kernel = kernel.context("no localizer was built")?;
+    let madd_peak = peak_madd_rate(kernel);
+    let fma_peak = peak_fma_rate(kernel);
+    let bandwidth = read_bandwidth(256 << 20);
+    let matching_peak = if map.descriptor_kind() == DescriptorKind::F16 { fma_peak } else { madd_peak };
+    for (_, v) in per_thread.iter_mut() {
+        let m = v["matching_madd_per_s_per_core"].as_f64().unwrap_or(0.0);
+        let r = v["retrieval_fma_per_s"].as_f64().unwrap_or(0.0);
+        let b = v["retrieval_bytes_per_s"].as_f64().unwrap_or(0.0);
+        v["matching_fraction_of_peak"] = json!(m / matching_peak);
+        v["retrieval_fraction_of_fma_peak"] = json!(r / fma_peak);
+        v["retrieval_fraction_of_read_bandwidth"] = json!(b / bandwidth);
+    }
+
+    let meta = map.meta();
+    let report = json!({
+        "tool": "map-tools bench",
+        "version": env!("CARGO_PKG_VERSION"),
+        "map": args.map.display().to_string(),
+        "map_bytes": map_bytes,
+        "dataset": args.dataset.display().to_string(),
+        "map_images": map.images().len(),
+        "map_points": map.points().len(),
+        "descriptor": format!("{:?} x {}", map.descriptor_kind(), meta.descriptor_dim.get()),
+        "global_dim": meta.global_dim.get(),
+        "queries": queries.len(),
+        "max_query_features": max_features,
+        "k": args.k,
+        "repeats": args.repeats,
+        "warmup": args.warmup.min(queries.len()),
+        "machine": machine,
+        "kernel": format!("{kernel:?}"),
+        "threads": object(per_thread),
+        "peak_rss_bytes": peak_rss,
+        "peak_rss_beyond_map_bytes": beyond_map,
+        "loaded_queries_bytes": loaded_bytes,
+        "worst_case": object(worst_cases),
+        "limits": {
+            "peak_madd_per_s_per_core": madd_peak,
+            "peak_fma_per_s_per_core": fma_peak,
+            "read_bytes_per_s_per_core": bandwidth,
+        },
+        "loadavg_at_end": std::fs::read_to_string("/proc/loadavg").map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default(),
+        "seconds": started.elapsed().as_secs_f64(),
+    });
+
+    print_summary(&report, &summaries);
+    if let Some(out) = &args.out {
+        let text = serde_json::to_string_pretty(&report)? + "\n";
+        crate::atomic::write_atomically(out, |w| Ok(w.write_all(text.as_bytes())?)).with_context(|| format!("writing {}", out.display()))?;
+        println!("report written to {}", out.display());
+    }
+    if let Some(path) = &args.baseline {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading baseline {}", path.display()))?;
+        let baseline: Value = serde_json::from_str(&text).with_context(|| format!("parsing baseline {}", path.display()))?;
+        let (regressions, compared) = compare_p99(&report, &baseline, args.tolerance, args.min_delta_us);
+        if compared == 0 {
+            bail!("baseline {}: no (threads, stage) p99 in common with this run", path.display());
+        }
+        if !regressions.is_empty() {
+            for r in &regressions {
+                println!(
+                    "REGRESSED {}: p99 {} us vs baseline {} us (+{:.1}%, tolerance {:.0}%)",
+                    r.key,
+                    r.current_us,
+                    r.baseline_us,
+                    100.0 * (r.current_us as f64 / r.baseline_us.max(1) as f64 - 1.0),
+                    100.0 * args.tolerance
+                );
+            }
+            println!("{} of {compared} p99s regressed against {}", regressions.len(), path.display());
+            return Ok(ExitCode::from(2));
+        }
+        println!("no p99 regressed beyond {:.0}% against {} ({compared} compared)", 100.0 * args.tolerance, path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len().saturating_sub(1) / 2).copied().unwrap_or(0.0)
+}
+
+fn print_summary(report: &Value, summaries: &[(usize, Vec<Percentiles>, f64)]) {
+    println!(
+        "map {} ({} images, {} points), {} queries, k = {}, kernel {}, {} repeat(s)",
+        report["map"].as_str().unwrap_or("?"),
+        report["map_images"],
+        report["map_points"],
+        report["queries"],
+        report["k"],
+        report["kernel"].as_str().unwrap_or("?"),
+        report["repeats"]
+    );
+    for (t, stats, qps) in summaries {
+        println!("{t} thread(s): {qps:.1} queries/s; microseconds (matching, temporary_pose, semantic summed over candidates):");
+        println!("  {:<16} {:>9} {:>9} {:>9} {:>9}", "stage", "p50", "p90", "p99", "max");
+        for (s, p) in STAGES.iter().zip(stats) {
+            println!("  {s:<16} {:>9} {:>9} {:>9} {:>9}", p.p50, p.p90, p.p99, p.max);
+        }
+        if let Some(cases) = report["worst_case"][t.to_string()].as_array() {
+            for c in cases {
+                println!(
+                    "  worst case (k = {}, {} features, all outliers): {} us = {:.2} x p99",
+                    c["k"], c["features"], c["end_to_end_us"], c["ratio_to_p99"].as_f64().unwrap_or(0.0)
+                );
+            }
+        }
+    }
+    println!(
+        "peak RSS beyond the map: {} bytes (loaded queries {} bytes)",
+        report["peak_rss_beyond_map_bytes"], report["loaded_queries_bytes"]
+    );
 }

@@ -1,23 +1,16 @@
 //! `map-tools localize`: localize a batch of queries against a map.
 
-use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use semloc::map::Map;
-use semloc::pipeline::{Localizer, LocalizerConfig, Mode, Query};
-use semloc::semantics::LabelView;
+use semloc::pipeline::{Localizer, LocalizerConfig, Mode};
 
-use crate::dataset::DatasetPaths;
-use crate::import::colmap_db::{ColmapDatabase, FeatureSource};
-use crate::import::global::read_global_descriptors;
-use crate::import::hloc_features::HlocFeatures;
-use crate::import::labels::{LabelFormat, label_path, read_label_png};
-use crate::import::text::{read_pairs, read_queries_with_intrinsics, write_poses};
-use crate::localize::{LoadedQuery, debug, encode_descriptors, stats_json};
+use crate::import::text::write_poses;
+use crate::localize::{QuerySources, debug, load_queries, stats_json};
 
 /// Arguments of `map-tools localize`.
 #[derive(clap::Args, Debug)]
@@ -149,71 +142,21 @@ pub fn run(args: Args) -> Result<ExitCode> {
 /// Localizes every query of `args`, writes the outputs, and returns what happened;
 /// `verbose` prints the summary and shows a progress bar.
 pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
-    let ds = args.dataset.as_ref().map(DatasetPaths::new);
-    let existing = |p: &Path| p.exists().then(|| p.to_path_buf());
-    let queries_path = args.queries.clone().or_else(|| ds.as_ref().map(|d| d.queries.clone())).context("give --queries FILE (or --dataset DIR)")?;
-    let database = args.database.clone().or_else(|| if args.features.is_none() { ds.as_ref().map(|d| d.database.clone()) } else { None });
-    let labels_dir = args.labels.clone().or_else(|| ds.as_ref().and_then(|d| existing(&d.labels)));
-    let global_path = if args.pairs.is_some() { None } else { args.global.clone().or_else(|| ds.as_ref().and_then(|d| existing(&d.global))) };
     let mode: Mode = args.mode.into();
+    let sources = QuerySources {
+        queries: args.queries.clone(),
+        database: args.database.clone(),
+        features: args.features.clone(),
+        labels: args.labels.clone(),
+        global: args.global.clone(),
+        pairs: args.pairs.clone(),
+    }
+    .resolve(args.dataset.as_deref());
 
     let map = Map::open(&args.map).with_context(|| format!("opening map {}", args.map.display()))?;
     map.verify().with_context(|| format!("verifying map {}", args.map.display()))?;
-    let image_index: HashMap<&str, u32> = (0..map.images().len()).filter_map(|i| map.image_name(i).map(|n| (n, i as u32))).collect();
-
-    let queries = read_queries_with_intrinsics(&queries_path)?;
-    let mut source: Box<dyn FeatureSource> = match (&database, &args.features) {
-        (Some(db), _) => Box::new(ColmapDatabase::open(db)?),
-        (None, Some(h5)) => Box::new(HlocFeatures::open(h5)?),
-        (None, None) => bail!("give the queries' features: --database DB or --features H5 (or --dataset DIR)"),
-    };
-    let global = match &global_path {
-        Some(p) => Some(read_global_descriptors(p).with_context(|| format!("reading global descriptors {}", p.display()))?),
-        None => None,
-    };
-    let global_rows: HashMap<&str, usize> = global.as_ref().map(|g| g.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect()).unwrap_or_default();
-    let mut pairs: HashMap<String, Vec<u32>> = HashMap::new();
-    if let Some(p) = &args.pairs {
-        for (q, db) in read_pairs(p)? {
-            let idx = *image_index.get(db.as_str()).with_context(|| format!("{}: database image {db} is not in the map", p.display()))?;
-            pairs.entry(q).or_default().push(idx);
-        }
-    }
-    if global.is_none() && args.pairs.is_none() {
-        bail!("give retrieval: --global PATH or --pairs FILE (or --dataset DIR with global descriptors)");
-    }
-
     // Load everything first, so the timed loop measures localization only.
-    let kind = map.descriptor_kind();
-    let scale = map.meta().descriptor_scale.get();
-    let mut loaded = Vec::with_capacity(queries.len());
-    for q in &queries {
-        let camera = semloc::geometry::Camera::new(q.camera.model, q.camera.width as u32, q.camera.height as u32, &q.camera.params)
-            .with_context(|| format!("{}: query {}", queries_path.display(), q.name))?;
-        let features = source.features_by_name(&q.name).with_context(|| format!("features of query {}", q.name))?;
-        let descriptors = encode_descriptors(&features.descriptors, kind, scale).with_context(|| format!("descriptors of query {}", q.name))?;
-        let labels = match (&labels_dir, mode) {
-            (Some(dir), _) => {
-                let path = label_path(dir, &q.name);
-                if path.exists() {
-                    Some(read_label_png(&path, LabelFormat::TrainIds)?)
-                } else if mode == Mode::Semantic {
-                    bail!("label image {} of query {} is missing (the semantic mode needs it)", path.display(), q.name);
-                } else {
-                    None
-                }
-            }
-            (None, Mode::Semantic) => bail!("the semantic mode needs query label images: give --labels DIR (or use --mode plain)"),
-            (None, _) => None,
-        };
-        let global = match (&global, global_rows.get(q.name.as_str())) {
-            (Some(g), Some(&row)) => Some(g.data[row * g.dim..(row + 1) * g.dim].to_vec()),
-            (Some(_), None) => bail!("global descriptors: no descriptor for query {}", q.name),
-            (None, _) => None,
-        };
-        let candidates = if args.pairs.is_some() { Some(pairs.get(&q.name).cloned().unwrap_or_default()) } else { None };
-        loaded.push(LoadedQuery { name: q.name.clone(), camera, keypoints: features.keypoints, descriptors, labels, global, candidates });
-    }
+    let loaded = load_queries(&sources, &map, mode)?;
 
     let mut config = LocalizerConfig::default();
     config.mode = mode;
@@ -237,16 +180,7 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
     }
     let mut totals = Vec::with_capacity(loaded.len());
     for (qi, q) in loaded.iter().enumerate() {
-        let labels = q.labels.as_ref().and_then(|l| LabelView::new(l.width, l.height, &l.data));
-        let query = Query {
-            camera: q.camera,
-            keypoints: &q.keypoints,
-            descriptors: &q.descriptors,
-            global: q.global.as_deref(),
-            candidates: q.candidates.as_deref(),
-            labels,
-        };
-        let result = localizer.localize(&query);
+        let result = localizer.localize(&q.as_query());
         bar.inc(1);
         match &result {
             Ok(loc) => {

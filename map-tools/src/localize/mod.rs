@@ -3,13 +3,23 @@
 
 pub mod debug;
 
-use anyhow::{Result, bail};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
 use semloc::geometry::Camera;
 use semloc::map::Map;
 use semloc::matching::DescriptorKind;
-use semloc::pipeline::{LocalizeError, Localization, Mode};
+use semloc::pipeline::{LocalizeError, Localization, Mode, Query};
+use semloc::semantics::LabelView;
 use serde_json::{Value, json};
 
+use crate::dataset::DatasetPaths;
+use crate::import::colmap_db::{ColmapDatabase, FeatureSource};
+use crate::import::global::read_global_descriptors;
+use crate::import::hloc_features::HlocFeatures;
+use crate::import::labels::{LabelFormat, label_path, read_label_png};
+use crate::import::text::{read_pairs, read_queries_with_intrinsics};
 use crate::model::{DescriptorData, LabelImage};
 
 /// One query with everything the localizer needs, loaded before the timed loop.
@@ -29,6 +39,137 @@ pub struct LoadedQuery {
     pub global: Option<Vec<f32>>,
     /// Candidate map images from a pairs file, if given.
     pub candidates: Option<Vec<u32>>,
+}
+
+impl LoadedQuery {
+    /// The localizer's view of this query (borrows every buffer).
+    pub fn as_query(&self) -> Query<'_> {
+        Query {
+            camera: self.camera,
+            keypoints: &self.keypoints,
+            descriptors: &self.descriptors,
+            global: self.global.as_deref(),
+            candidates: self.candidates.as_deref(),
+            labels: self.labels.as_ref().and_then(|l| LabelView::new(l.width, l.height, &l.data)),
+        }
+    }
+
+    /// Heap bytes this query holds (keypoints, descriptors, labels, global, candidates).
+    pub fn heap_bytes(&self) -> usize {
+        self.name.capacity()
+            + self.keypoints.capacity() * size_of::<[f32; 2]>()
+            + self.descriptors.capacity()
+            + self.labels.as_ref().map_or(0, |l| l.data.capacity())
+            + self.global.as_ref().map_or(0, |g| g.capacity() * 4)
+            + self.candidates.as_ref().map_or(0, |c| c.capacity() * 4)
+    }
+}
+
+/// Where the queries' inputs are. Every path is explicit; [`QuerySources::resolve`] fills
+/// the ones not given from a dataset folder ([`DatasetPaths`]).
+#[derive(Clone, Debug, Default)]
+pub struct QuerySources {
+    /// hloc `queries_with_intrinsics.txt`.
+    pub queries: Option<PathBuf>,
+    /// COLMAP `database.db` with the queries' features.
+    pub database: Option<PathBuf>,
+    /// hloc `features.h5` with the queries' features (instead of `database`).
+    pub features: Option<PathBuf>,
+    /// Folder of query label PNGs (Cityscapes trainIds).
+    pub labels: Option<PathBuf>,
+    /// Global descriptors of the queries.
+    pub global: Option<PathBuf>,
+    /// Retrieval pairs (`query_name db_name`, best first) instead of global descriptors.
+    pub pairs: Option<PathBuf>,
+}
+
+impl QuerySources {
+    /// Everything from the dataset folder `dir`.
+    pub fn for_dataset(dir: &Path) -> Self {
+        Self::default().resolve(Some(dir))
+    }
+
+    /// Fills the inputs not given from `dataset` (when given): the queries file, the
+    /// database (unless `features` is given), and the labels and global descriptors when
+    /// they exist (global descriptors not when `pairs` is given).
+    pub fn resolve(mut self, dataset: Option<&Path>) -> Self {
+        let Some(ds) = dataset.map(DatasetPaths::new) else { return self };
+        let existing = |p: &Path| p.exists().then(|| p.to_path_buf());
+        self.queries = self.queries.or_else(|| Some(ds.queries.clone()));
+        if self.database.is_none() && self.features.is_none() {
+            self.database = Some(ds.database.clone());
+        }
+        self.labels = self.labels.or_else(|| existing(&ds.labels));
+        if self.pairs.is_none() {
+            self.global = self.global.or_else(|| existing(&ds.global));
+        }
+        self
+    }
+}
+
+/// Loads every query of `sources` for `map`: intrinsics, features (descriptors encoded the
+/// way the map stores its own), label images (required by the semantic mode), and the
+/// global descriptor or the retrieval pairs. Fails naming the file and the query.
+pub fn load_queries<D: AsRef<[u8]>>(sources: &QuerySources, map: &Map<D>, mode: Mode) -> Result<Vec<LoadedQuery>> {
+    let queries_path = sources.queries.as_ref().context("give --queries FILE (or --dataset DIR)")?;
+    let global_path = if sources.pairs.is_some() { None } else { sources.global.as_ref() };
+    let image_index: HashMap<&str, u32> = (0..map.images().len()).filter_map(|i| map.image_name(i).map(|n| (n, i as u32))).collect();
+
+    let queries = read_queries_with_intrinsics(queries_path)?;
+    let mut source: Box<dyn FeatureSource> = match (&sources.database, &sources.features) {
+        (Some(db), _) => Box::new(ColmapDatabase::open(db)?),
+        (None, Some(h5)) => Box::new(HlocFeatures::open(h5)?),
+        (None, None) => bail!("give the queries' features: --database DB or --features H5 (or --dataset DIR)"),
+    };
+    let global = match global_path {
+        Some(p) => Some(read_global_descriptors(p).with_context(|| format!("reading global descriptors {}", p.display()))?),
+        None => None,
+    };
+    let global_rows: HashMap<&str, usize> = global.as_ref().map(|g| g.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect()).unwrap_or_default();
+    let mut pairs: HashMap<String, Vec<u32>> = HashMap::new();
+    if let Some(p) = &sources.pairs {
+        for (q, db) in read_pairs(p)? {
+            let idx = *image_index.get(db.as_str()).with_context(|| format!("{}: database image {db} is not in the map", p.display()))?;
+            pairs.entry(q).or_default().push(idx);
+        }
+    }
+    if global.is_none() && sources.pairs.is_none() {
+        bail!("give retrieval: --global PATH or --pairs FILE (or --dataset DIR with global descriptors)");
+    }
+
+    let kind = map.descriptor_kind();
+    let scale = map.meta().descriptor_scale.get();
+    let mut loaded = Vec::with_capacity(queries.len());
+    for q in &queries {
+        let camera = Camera::new(q.camera.model, q.camera.width as u32, q.camera.height as u32, &q.camera.params)
+            .with_context(|| format!("{}: query {}", queries_path.display(), q.name))?;
+        let features = source.features_by_name(&q.name).with_context(|| format!("features of query {}", q.name))?;
+        let descriptors = encode_descriptors(&features.descriptors, kind, scale).with_context(|| format!("descriptors of query {}", q.name))?;
+        let labels = match (&sources.labels, mode) {
+            (Some(dir), _) => {
+                let path = label_path(dir, &q.name);
+                if path.exists() {
+                    Some(read_label_png(&path, LabelFormat::TrainIds)?)
+                } else if mode == Mode::Semantic {
+                    bail!("label image {} of query {} is missing (the semantic mode needs it)", path.display(), q.name);
+                } else {
+                    None
+                }
+            }
+            (None, Mode::Semantic) => bail!("the semantic mode needs query label images: give --labels DIR (or use --mode plain)"),
+            (None, _) => None,
+        };
+        let global = match (&global, global_rows.get(q.name.as_str())) {
+            (Some(g), Some(&row)) => Some(
+                g.data.get(row * g.dim..(row + 1) * g.dim).with_context(|| format!("global descriptors: row {row} of query {} is out of range", q.name))?.to_vec(),
+            ),
+            (Some(_), None) => bail!("global descriptors: no descriptor for query {}", q.name),
+            (None, _) => None,
+        };
+        let candidates = if sources.pairs.is_some() { Some(pairs.get(&q.name).cloned().unwrap_or_default()) } else { None };
+        loaded.push(LoadedQuery { name: q.name.clone(), camera, keypoints: features.keypoints, descriptors, labels, global, candidates });
+    }
+    Ok(loaded)
 }
 
 /// Encodes query descriptors the way the map stores its own: uint8 as they are, floats
