@@ -2,7 +2,7 @@
 //! packed in memory, read with `Map::from_bytes`) with its real queries (loaded by
 //! `map_tools::localize::load_queries`, as `map-tools localize` does), k = 30, 1 and 2
 //! threads; and the adversarial worst case (`map_tools::bench::worst_case_query`: 2048
-//! random features, all matches outliers) at k = 30.
+//! features at random keypoints, every match a geometric outlier) at k = 30.
 //!
 //! `Throughput::Elements(queries)`: criterion reports queries/s. Criterion gives means;
 //! the latency distribution (p50/p99 per stage) comes from `map-tools bench`.
@@ -32,7 +32,7 @@ fn main() {
     let _ = std::fs::remove_dir_all(&dir);
     let first = &queries[0];
     let label_size = first.labels.as_ref().map_or((1, 1), |l| (l.width, l.height));
-    let worst = [worst_case_query(&map, first.camera, label_size, 2048, 0xBAD_C0DE)];
+    let worst = [worst_case_query(&map, first.camera, label_size, 2048, 30, 0xBAD_C0DE).expect("worst-case query")];
 
     for threads in [1usize, 2] {
         let mut config = LocalizerConfig::default();

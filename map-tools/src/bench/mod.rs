@@ -11,7 +11,6 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use semloc::geometry::Camera;
 use semloc::map::Map;
-use semloc::matching::DescriptorKind;
 use semloc::pipeline::{Localization, Localizer, StageTimings};
 use semloc::rng::SplitMix64;
 use serde_json::{Map as JsonMap, Value, json};
@@ -120,6 +119,8 @@ pub struct Pass {
     pub retrieval_bytes: f64,
     /// Final RANSAC iterations, summed.
     pub final_iterations: u64,
+    /// Refused queries by reason.
+    pub refusals: std::collections::BTreeMap<String, usize>,
 }
 
 impl Pass {
@@ -154,7 +155,10 @@ pub fn run_pass<D: AsRef<[u8]> + Sync>(localizer: &mut Localizer<'_, D>, map: &M
                 pass.retrieval_fmas += fmas;
                 pass.retrieval_bytes += bytes;
             }
-            Err(_) => pass.refused += 1,
+            Err(e) => {
+                pass.refused += 1;
+                *pass.refusals.entry(e.to_string()).or_default() += 1;
+            }
         }
     }
     pass.wall_secs = started.elapsed().as_secs_f64();
@@ -181,27 +185,77 @@ fn work_of<D: AsRef<[u8]> + Sync>(map: &Map<D>, localizer: &Localizer<'_, D>, q:
     (madds, images * global_dim + pca, images * global_dim * 4.0)
 }
 
-/// The adversarial query: `features` random keypoints over the image and random
-/// descriptors in the map's encoding, so every match that passes the ratio test is an
-/// outlier; a random global descriptor (retrieval still returns k images) and a random
-/// label image. Every RANSAC then runs to its iteration budget.
-pub fn worst_case_query<D: AsRef<[u8]>>(map: &Map<D>, camera: Camera, label_size: (u32, u32), features: usize, seed: u64) -> LoadedQuery {
+/// The adversarial query: `features` keypoints drawn uniformly over the image, each with
+/// a descriptor copied from a random observation of the `k` database images the query's
+/// global descriptor retrieves. Every descriptor then has an exact match in some candidate
+/// (the ratio test passes), but at a random keypoint, so every 2D-3D match is a geometric
+/// outlier and every RANSAC runs to its iteration budget. The global descriptor is a
+/// random database image's own (random normal values on a PCA map, whose stored
+/// descriptors are reduced); the label image is random.
+///
+/// Uniformly random descriptors would be the obvious choice, but they fail the ratio
+/// test against real map descriptors: nothing reaches the pose stages and the "worst
+/// case" measures matching alone.
+pub fn worst_case_query<D: AsRef<[u8]>>(map: &Map<D>, camera: Camera, label_size: (u32, u32), features: usize, k: usize, seed: u64) -> Result<LoadedQuery> {
     let mut rng = SplitMix64::new(seed);
     let meta = map.meta();
-    let dim = meta.descriptor_dim.get() as usize;
+    let row_bytes = map.descriptor_row_bytes();
+    let images = map.images().len();
+    if images == 0 || row_bytes == 0 {
+        bail!("the map has no images or no descriptors");
+    }
+    let source_dim = meta.global_source_dim.get() as usize;
+    let dim = meta.global_dim.get() as usize;
+    let mut candidates: Vec<u32> = Vec::new();
+    let global = match map.global_descriptors() {
+        Some(database) if dim > 0 => {
+            let pick = rng.below(images as u32) as usize;
+            let (global, reduced) = match (map.pca(), map.global_descriptor(pick)) {
+                (None, Some(own)) => {
+                    let own: Vec<f32> = own.iter().map(|v| v.get()).collect();
+                    (own.clone(), own)
+                }
+                (pca, _) => {
+                    let global: Vec<f32> = (0..source_dim).map(|_| rng.normal() as f32).collect();
+                    let mut reduced = vec![0.0; dim];
+                    match pca {
+                        Some((mean, components)) => {
+                            semloc::retrieval::project_pca(mean, components, source_dim, dim, &global, &mut reduced).map_err(|e| anyhow::anyhow!("PCA projection: {e:?}"))?
+                        }
+                        None => reduced.copy_from_slice(&global[..dim]),
+                    }
+                    (global, reduced)
+                }
+            };
+            let mut reduced = reduced;
+            semloc::retrieval::normalize(&mut reduced);
+            let mut retriever = semloc::retrieval::Retriever::new(k.max(1), semloc::retrieval::Kernel::detect());
+            let top = retriever.top_k(&reduced, database, dim, k.max(1)).map_err(|e| anyhow::anyhow!("retrieval: {e:?}"))?;
+            candidates.extend(top.iter().map(|c| c.image));
+            Some(global)
+        }
+        _ => None,
+    };
+    if candidates.is_empty() {
+        candidates.extend((0..k.max(1).min(images)).map(|_| rng.below(images as u32)));
+    }
     let (w, h) = (camera.width as f64, camera.height as f64);
     let keypoints = (0..features).map(|_| [(rng.next_f64() * w) as f32, (rng.next_f64() * h) as f32]).collect();
-    let descriptors = match map.descriptor_kind() {
-        // SIFT-like magnitudes, as the bench of the matcher uses.
-        DescriptorKind::U8 => (0..features * dim).map(|_| (rng.below(64) * rng.below(5)).min(255) as u8).collect(),
-        DescriptorKind::I8 => (0..features * dim).map(|_| rng.below(256) as u8).collect(),
-        DescriptorKind::F16 => (0..features * dim).flat_map(|_| half::f16::from_f64(rng.next_f64() * 0.25).to_bits().to_le_bytes()).collect(),
-    };
-    let global_dim = meta.global_source_dim.get() as usize;
-    let global = (global_dim > 0 && map.global_descriptors().is_some()).then(|| (0..global_dim).map(|_| rng.normal() as f32).collect());
+    let mut descriptors = Vec::with_capacity(features * row_bytes);
+    for _ in 0..features {
+        let image = candidates[rng.below(candidates.len() as u32) as usize];
+        let rows = map.image_observations(image as usize).map(|(_, d)| d).filter(|d| d.len() >= row_bytes);
+        match rows {
+            Some(rows) => {
+                let row = rng.below((rows.len() / row_bytes) as u32) as usize;
+                descriptors.extend_from_slice(&rows[row * row_bytes..(row + 1) * row_bytes]);
+            }
+            None => descriptors.extend((0..row_bytes).map(|_| rng.below(128) as u8)),
+        }
+    }
     let (lw, lh) = (label_size.0.max(1), label_size.1.max(1));
     let labels = LabelImage { width: lw, height: lh, data: (0..lw as usize * lh as usize).map(|_| rng.below(19) as u8).collect() };
-    LoadedQuery { name: "worst-case".into(), camera, keypoints, descriptors, labels: Some(labels), global, candidates: None }
+    Ok(LoadedQuery { name: "worst-case".into(), camera, keypoints, descriptors, labels: Some(labels), global, candidates: None })
 }
 
 /// A field of `/proc/self/status` in bytes (`VmHWM`, `VmRSS`, `RssAnon`, ...); `None`

@@ -96,7 +96,6 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let max_features = queries.iter().map(|q| q.keypoints.len()).max().unwrap_or(0);
     let first = &queries[0];
     let label_size = first.labels.as_ref().map_or((1, 1), |l| (l.width, l.height));
-    let worst = worst_case_query(&map, first.camera, label_size, args.worst_features, 0xBAD_C0DE);
 
     let mut per_thread = Vec::new();
     let mut worst_cases = Vec::new();
@@ -125,6 +124,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         let mut cases = Vec::new();
         for case_k in [k, k_max] {
             localizer.set_k(case_k);
+            let worst = worst_case_query(&map, first.camera, label_size, args.worst_features, case_k, 0xBAD_C0DE)?;
             let mut runs = Vec::new();
             let mut last = None;
             for _ in 0..args.repeats.max(1) {
@@ -164,6 +164,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 "queries": pass.stages.len(),
                 "localized": pass.localized,
                 "refused": pass.refused,
+                "refusals": pass.refusals,
                 "k": k,
                 "matching_madd_per_s_per_core": matching_rate,
                 "retrieval_fma_per_s": pass.retrieval_fmas / retrieval_secs,
