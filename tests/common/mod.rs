@@ -10,7 +10,6 @@ use map_tools::localize::{LoadedQuery, QuerySources, load_queries};
 use map_tools::synth::{Size, SynthConfig, generate_and_write};
 use semloc::map::{Map, MappedFile};
 use semloc::pipeline::Query;
-use semloc::semantics::LabelView;
 
 /// The tiny world: dataset folder, packed map and loaded queries.
 pub struct Tiny {
@@ -48,12 +47,5 @@ impl Tiny {
 
 /// The localizer's view of a loaded query.
 pub fn query(q: &LoadedQuery) -> Query<'_> {
-    Query {
-        camera: q.camera,
-        keypoints: &q.keypoints,
-        descriptors: &q.descriptors,
-        global: q.global.as_deref(),
-        candidates: q.candidates.as_deref(),
-        labels: q.labels.as_ref().and_then(|l| LabelView::new(l.width, l.height, &l.data)),
-    }
+    q.as_query()
 }

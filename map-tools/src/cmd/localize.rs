@@ -7,8 +7,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use semloc::map::Map;
-use semloc::pipeline::{Localizer, LocalizerConfig, Mode, Query};
-use semloc::semantics::LabelView;
+use semloc::pipeline::{Localizer, LocalizerConfig, Mode};
 
 use crate::dataset::DatasetPaths;
 use crate::import::text::write_poses;
@@ -183,15 +182,7 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
     }
     let mut totals = Vec::with_capacity(loaded.len());
     for (qi, q) in loaded.iter().enumerate() {
-        let labels = q.labels.as_ref().and_then(|l| LabelView::new(l.width, l.height, &l.data));
-        let query = Query {
-            camera: q.camera,
-            keypoints: &q.keypoints,
-            descriptors: &q.descriptors,
-            global: q.global.as_deref(),
-            candidates: q.candidates.as_deref(),
-            labels,
-        };
+        let query = q.as_query();
         let result = localizer.localize(&query);
         bar.inc(1);
         match &result {

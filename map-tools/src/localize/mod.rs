@@ -10,7 +10,8 @@ use anyhow::{Context, Result, bail};
 use semloc::geometry::Camera;
 use semloc::map::Map;
 use semloc::matching::DescriptorKind;
-use semloc::pipeline::{LocalizeError, Localization, Mode};
+use semloc::pipeline::{LocalizeError, Localization, Mode, Query};
+use semloc::semantics::LabelView;
 use serde_json::{Value, json};
 
 use crate::dataset::DatasetPaths;
@@ -38,6 +39,30 @@ pub struct LoadedQuery {
     pub global: Option<Vec<f32>>,
     /// Candidate map images from a pairs file, if given.
     pub candidates: Option<Vec<u32>>,
+}
+
+impl LoadedQuery {
+    /// The localizer's view of this query (borrows every buffer).
+    pub fn as_query(&self) -> Query<'_> {
+        Query {
+            camera: self.camera,
+            keypoints: &self.keypoints,
+            descriptors: &self.descriptors,
+            global: self.global.as_deref(),
+            candidates: self.candidates.as_deref(),
+            labels: self.labels.as_ref().and_then(|l| LabelView::new(l.width, l.height, &l.data)),
+        }
+    }
+
+    /// Heap bytes this query holds (keypoints, descriptors, labels, global, candidates).
+    pub fn heap_bytes(&self) -> usize {
+        self.name.capacity()
+            + self.keypoints.capacity() * size_of::<[f32; 2]>()
+            + self.descriptors.capacity()
+            + self.labels.as_ref().map_or(0, |l| l.data.capacity())
+            + self.global.as_ref().map_or(0, |g| g.capacity() * 4)
+            + self.candidates.as_ref().map_or(0, |c| c.capacity() * 4)
+    }
 }
 
 /// Where a batch of queries comes from.
