@@ -31,7 +31,6 @@ fn descriptors(rng: &mut SplitMix64, kind: DescriptorKind, n: usize) -> Vec<u8> 
 }
 
 struct Setup {
-    kind: DescriptorKind,
     query: Vec<u8>,
     images: Vec<Vec<u8>>,
 }
@@ -43,7 +42,6 @@ fn setup(kind: DescriptorKind, n_images: usize) -> Setup {
         .map(|_| descriptors(&mut rng, kind, N_DB))
         .collect();
     Setup {
-        kind,
         query,
         images,
     }
