@@ -65,7 +65,8 @@ fn bench_reports_every_key_and_gates_on_p99() {
         assert!(!report["machine"][key].is_null(), "machine.{key}");
     }
     assert!(["Avx512Vnni", "Avx2", "Scalar"].contains(&report["kernel"].as_str().unwrap()), "kernel {}", report["kernel"]);
-    assert_eq!(report["queries"], 12);
+    let queries = std::fs::read_to_string(dataset.join("queries_with_intrinsics.txt")).unwrap().lines().filter(|l| !l.trim().is_empty()).count();
+    assert_eq!(report["queries"], queries as u64);
 
     // The same report as its own baseline passes (equal p99s), one thread only.
     let same = map_tools(&["bench", "--map", path(&map), "--dataset", path(&dataset), "--threads", "1", "--repeats", "1", "--baseline", path(&report_path), "--tolerance", "1000"]);
