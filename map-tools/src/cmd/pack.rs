@@ -232,6 +232,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
     println!("  points        {} kept of {} ({} dynamic removed, {} degenerate)", packed.points.len(), s.points_in, s.points_dynamic, s.points_degenerate);
     println!("  observations  {} kept of {}", packed.observations.len(), s.observations_in);
     println!("  descriptors   {:?} x {}", packed.descriptor_kind, packed.descriptor_dim);
+    if let Some(r) = s.int8_recall {
+        println!("  int8 recall   {:.1}% of float ratio-test matches kept ({:.1}% lost)", 100.0 * r, 100.0 * (1.0 - r));
+    }
     if let Some(g) = &packed.global {
         match &g.pca {
             Some(p) => println!("  global        {} -> {} dims by PCA ({:.1}% of the variance kept)", p.source_dim, g.dim, 100.0 * p.explained_fraction()),

@@ -139,6 +139,9 @@ pub struct PackStats {
     pub observations_in: usize,
     /// Kept points per trainId (index 19 = unlabelled).
     pub label_histogram: [usize; NUM_CLASSES + 1],
+    /// With int8 descriptors: the fraction of float ratio-test matches between consecutive
+    /// database images that the quantised descriptors still find.
+    pub int8_recall: Option<f64>,
 }
 
 /// The compiled contents of one map, ready for the writer.
@@ -372,6 +375,8 @@ pub fn compile(recon: &Reconstruction, sources: PackSources<'_>, opts: &PackOpti
                 let max = float_rows.iter().fold(0f32, |m, v| m.max(v.abs()));
                 let scale = if max > 0.0 { max / 127.0 } else { 1.0 };
                 descriptors = float_rows.iter().map(|v| (v / scale).round().clamp(-127.0, 127.0) as i8 as u8).collect();
+                let dequantised: Vec<f32> = descriptors.iter().map(|&b| b as i8 as f32 * scale).collect();
+                stats.int8_recall = quantisation_recall(&packed_images, descriptor_dim, &float_rows, &dequantised);
                 StoredDescriptors::I8 { scale }
             }
         }
@@ -402,6 +407,46 @@ pub fn compile(recon: &Reconstruction, sources: PackSources<'_>, opts: &PackOpti
         max_d_max,
         stats,
     })
+}
+
+/// Image pairs sampled to measure what int8 quantisation costs.
+const RECALL_PAIRS: usize = 20;
+
+/// The fraction of ratio-test (0.9) matches between consecutive images (up to
+/// [`RECALL_PAIRS`] pairs spread over the map) found with the float descriptors that the
+/// quantised ones find too. `None` when no pair has a match.
+fn quantisation_recall(images: &[PackedImage], dim: usize, exact: &[f32], quantised: &[f32]) -> Option<f64> {
+    fn ratio_matches(rows: &[f32], dim: usize, a: &PackedImage, b: &PackedImage) -> Vec<(usize, usize)> {
+        let row = |i: u64| &rows[i as usize * dim..(i as usize + 1) * dim];
+        let mut out = Vec::new();
+        for qa in a.obs_start..a.obs_start + u64::from(a.obs_count) {
+            let (mut best, mut second, mut arg) = (f32::INFINITY, f32::INFINITY, 0usize);
+            for qb in b.obs_start..b.obs_start + u64::from(b.obs_count) {
+                let d: f32 = row(qa).iter().zip(row(qb)).map(|(x, y)| (x - y) * (x - y)).sum();
+                if d < best {
+                    (second, best, arg) = (best, d, qb as usize);
+                } else if d < second {
+                    second = d;
+                }
+            }
+            if best < 0.81 * second {
+                out.push((qa as usize, arg));
+            }
+        }
+        out
+    }
+    if dim == 0 || images.len() < 2 {
+        return None;
+    }
+    let step = (images.len() - 1).div_ceil(RECALL_PAIRS).max(1);
+    let (mut kept, mut total) = (0usize, 0usize);
+    for i in (0..images.len() - 1).step_by(step) {
+        let reference = ratio_matches(exact, dim, &images[i], &images[i + 1]);
+        let found = ratio_matches(quantised, dim, &images[i], &images[i + 1]);
+        total += reference.len();
+        kept += reference.iter().filter(|m| found.contains(m)).count();
+    }
+    (total > 0).then(|| kept as f64 / total as f64)
 }
 
 fn pack_global(g: &GlobalDescriptors, images: &[&ImageDef], dims: Option<usize>) -> Result<PackedGlobal> {
@@ -514,5 +559,26 @@ mod tests {
         };
         let err = compile(&recon, PackSources { features: &mut shifted, labels: None, global: None }, &PackOptions::default()).unwrap_err();
         assert!(format!("{err:#}").contains("do not belong to this model"), "{err:#}");
+    }
+}
+
+#[cfg(test)]
+mod recall_tests {
+    use super::*;
+
+    #[test]
+    fn int8_recall_is_measured_on_float_descriptors() {
+        // Two images whose 20 float descriptors match one to one.
+        let img = |start| PackedImage { name: String::new(), camera: 0, pose_local: Pose::IDENTITY, obs_start: start, obs_count: 20 };
+        let images = [img(0), img(20)];
+        let mut rng = semloc::rng::SplitMix64::new(9);
+        let base: Vec<f32> = (0..20 * 8).map(|_| rng.normal() as f32).collect();
+        let mut rows = base.clone();
+        rows.extend(base.iter().map(|v| v + 0.01));
+        assert_eq!(quantisation_recall(&images, 8, &rows, &rows), Some(1.0));
+        // Coarse quantisation loses matches.
+        let coarse: Vec<f32> = rows.iter().map(|v| (v * 0.5).round() * 2.0).collect();
+        let r = quantisation_recall(&images, 8, &rows, &coarse).unwrap();
+        assert!(r < 1.0, "{r}");
     }
 }
