@@ -284,6 +284,33 @@ fn weights_matter_at_a_tiny_iteration_budget() {
 }
 
 #[test]
+fn weighted_scoring_lets_the_weights_pick_between_two_consistent_poses() {
+    // Two places explain the matches: 300 correspondences agree with pose A, 500 with
+    // pose B (an aliased copy seen by more retrieved images). With A's matches weighted
+    // 3x, sampling alone still lets B win on the inlier count; weighted scoring picks A.
+    let a = make_problem(300, 0.0, 0.5, 900);
+    let b = make_problem(500, 0.0, 0.5, 901);
+    let image_points: Vec<DVec2> = a.image_points.iter().chain(&b.image_points).copied().collect();
+    let world_points: Vec<DVec3> = a.world_points.iter().chain(&b.world_points).copied().collect();
+    let weights: Vec<f64> = (0..800).map(|i| if i < 300 { 3.0 } else { 1.0 }).collect();
+    let mut ransac = AbsolutePoseRansac::with_capacity(800);
+    let at = |e: &semloc::ransac::PoseEstimate, truth: &Pose| e.pose.position_error(truth) < 0.1;
+    for seed in 0..5 {
+        let opts = RansacOptions::default().max_error_px(4.0).seed(seed).min_iterations(200);
+        let sampled = ransac.estimate(&image_points, &world_points, Some(&weights), FOCAL_PX, &opts).unwrap();
+        assert!(at(&sampled, &b.truth), "seed {seed}: unweighted scoring keeps the larger consensus");
+        let scored =
+            ransac.estimate(&image_points, &world_points, Some(&weights), FOCAL_PX, &opts.weighted_scoring(true)).unwrap();
+        assert!(at(&scored, &a.truth), "seed {seed}: weighted scoring follows the weights");
+        assert_eq!(scored.stats.num_inliers, 300);
+        // Without weights the option changes nothing.
+        let plain = ransac.estimate(&image_points, &world_points, None, FOCAL_PX, &opts).unwrap();
+        let plain_flag = ransac.estimate(&image_points, &world_points, None, FOCAL_PX, &opts.weighted_scoring(true)).unwrap();
+        assert_eq!(plain.pose, plain_flag.pose);
+    }
+}
+
+#[test]
 fn ransac_is_deterministic() {
     let p = make_problem(1000, 0.5, 1.0, 9);
     let weights: Vec<f64> = (0..1000).map(|i| 1.0 + (i % 7) as f64).collect();

@@ -49,8 +49,9 @@ fn semantic_mode_is_never_worse_than_plain_and_better_at_night() {
         tiny.queries.len()
     );
     assert!(semantic_correct > 0);
-    // Measured on tiny seed 1: day 12 vs 12, night 11 vs 9. The day group does not yet
-    // show the gap the paper reports (see docs/synthetic-world.md).
+    // Measured on tiny seed 1: day 12 vs 12 (every day query of the one-block tiny world
+    // sees enough besides the aliased store fronts), night 11 vs 9. The day gap is asserted
+    // on the small world the demo runs: map-tools/tests/demo.rs.
     assert!(get(Mode::Semantic, true) > get(Mode::Plain, true), "night: semantic must localize more queries than plain");
     for night in [false, true] {
         assert!(

@@ -43,6 +43,79 @@ pub enum Pooling {
     TemporaryInliers,
 }
 
+/// How each candidate's semantic score becomes the sampling weight of its matches in the
+/// final RANSAC (semantic mode). Weights are normalised over the candidates either way.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SemanticWeighting {
+    /// The paper: the weight is the score itself, the number of label-consistent projected
+    /// map points. It grows with how many map points a pose sees, so a wrong pose in a
+    /// busy street can outweigh the right one in a sparse place.
+    Count,
+    /// The candidate's agreement ratio (consistent / projected points) relative to the
+    /// best candidate's: full weight from `full_weight_at` of the best ratio up, falling
+    /// off as the `falloff_power`-th power below it; candidates with fewer than
+    /// `min_projected` usable projections get no weight (too few points to judge). The
+    /// best ratio is taken over the candidates whose temporary pose has at least
+    /// [`LocalizerConfig::min_inliers`] inliers (all candidates if none has), so that a
+    /// pose fitted to a handful of matches does not set the bar. Semantics then vetoes
+    /// poses whose surroundings disagree with the query's labels, and leaves candidates it
+    /// cannot tell apart (an aliased copy in the same kind of street) to the geometry.
+    /// Default.
+    RelativeAgreement {
+        /// Fraction of the best candidate's agreement ratio that gets full weight, in (0, 1].
+        full_weight_at: f64,
+        /// Steepness of the fall-off below `full_weight_at`.
+        falloff_power: i32,
+        /// Fewest usable projected points for a candidate to get any weight.
+        min_projected: u32,
+    },
+}
+
+impl Default for SemanticWeighting {
+    fn default() -> Self {
+        SemanticWeighting::RelativeAgreement { full_weight_at: 0.8, falloff_power: 8, min_projected: 10 }
+    }
+}
+
+impl SemanticWeighting {
+    /// The unnormalised weight of a candidate that scored `consistent` of `projected`
+    /// points, given the best agreement ratio among the query's candidates
+    /// ([`SemanticWeighting::best_ratio`]) and the weight given to a zero count.
+    pub fn weight(self, consistent: u32, projected: u32, best_ratio: f64, zero_score_weight: f64) -> f64 {
+        match self {
+            SemanticWeighting::Count if consistent == 0 => zero_score_weight,
+            SemanticWeighting::Count => consistent as f64,
+            SemanticWeighting::RelativeAgreement { full_weight_at, falloff_power, min_projected } => {
+                if projected < min_projected.max(1) || !(best_ratio > 0.0) {
+                    return zero_score_weight;
+                }
+                let relative = consistent as f64 / projected as f64 / best_ratio / full_weight_at;
+                if relative >= 1.0 { 1.0 } else { relative.powi(falloff_power.max(1)).max(zero_score_weight) }
+            }
+        }
+    }
+
+    /// The reference agreement ratio of a query's candidates (0 if none qualifies):
+    /// `scores` yields (consistent, projected, temporary inliers) per candidate with a
+    /// temporary pose; the best ratio among those with enough projected points and at
+    /// least `min_inliers` inliers, or, if none has that many inliers, among all.
+    pub fn best_ratio(self, scores: impl Iterator<Item = (u32, u32, u32)> + Clone, min_inliers: u32) -> f64 {
+        let min_projected = match self {
+            SemanticWeighting::Count => return 0.0,
+            SemanticWeighting::RelativeAgreement { min_projected, .. } => min_projected.max(1),
+        };
+        let best = |min_inliers: u32| {
+            scores
+                .clone()
+                .filter(|&(_, p, i)| p >= min_projected && i >= min_inliers)
+                .map(|(c, p, _)| c as f64 / p as f64)
+                .fold(0.0, f64::max)
+        };
+        let reliable = best(min_inliers);
+        if reliable > 0.0 { reliable } else { best(0) }
+    }
+}
+
 /// Capacities: every buffer of the localizer is allocated once from these, in
 /// [`crate::pipeline::Localizer::new`]. Inputs beyond a capacity are truncated and the
 /// truncation is counted in the result, never an error.
@@ -109,8 +182,11 @@ pub struct LocalizerConfig {
     /// Cap on the search radius of the semantic score around the temporary camera centre,
     /// map units (the map's largest `d_max` bounds it anyway). Default 150.
     pub max_semantic_radius: f32,
-    /// Weight of a candidate whose semantic score is zero, relative to a score of one, so
-    /// that its matches stay sampleable (the paper's soft constraint). Default 0.
+    /// How semantic scores become sampling weights (semantic mode).
+    pub semantic_weighting: SemanticWeighting,
+    /// Weight of a candidate whose semantic score is zero (or, with
+    /// [`SemanticWeighting::RelativeAgreement`], too few points to judge or a weight below
+    /// this), relative to full weight, so that its matches stay sampleable. Default 0.
     pub zero_score_weight: f64,
     /// Wall-clock budget of one query; when it passes, the localizer finishes with what it
     /// has and marks the result degraded. Default none.
@@ -131,16 +207,57 @@ impl Default for LocalizerConfig {
             ratio: 0.9,
             mode: Mode::Semantic,
             candidate_ransac,
-            final_ransac: RansacOptions::default(),
+            // The semantic weights decide which model wins, not only which are drawn (see
+            // `RansacOptions::weighted_scoring`); plain mode has no weights, so no effect.
+            final_ransac: RansacOptions { weighted_scoring: true, ..RansacOptions::default() },
             pooling: Pooling::TemporaryInliers,
             refinement_loss_px: 2.0,
             merge_duplicate_matches: false,
             min_candidate_matches: 6,
             min_inliers: 12,
             max_semantic_radius: 150.0,
+            semantic_weighting: SemanticWeighting::default(),
             zero_score_weight: 0.0,
             deadline: None,
             seed: 0x5E31_0C,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn count_weighting_is_the_papers_score() {
+        let w = SemanticWeighting::Count;
+        assert_eq!(w.weight(42, 100, 0.0, 0.0), 42.0);
+        assert_eq!(w.weight(0, 100, 0.0, 0.25), 0.25);
+        assert_eq!(w.best_ratio([(9, 10, 50)].into_iter(), 12), 0.0);
+    }
+
+    #[test]
+    fn relative_agreement_vetoes_disagreeing_candidates_and_ties_agreeing_ones() {
+        let w = SemanticWeighting::default();
+        // The right place: 85 % of its points agree; an aliased copy in the same kind of
+        // street 80 %; a copy in another setting 45 %.
+        let best = w.best_ratio([(85, 100, 40), (80, 100, 35), (45, 100, 30)].into_iter(), 12);
+        assert_eq!(best, 0.85);
+        assert_eq!(w.weight(85, 100, best, 0.0), 1.0);
+        assert_eq!(w.weight(80, 100, best, 0.0), 1.0);
+        assert!(w.weight(45, 100, best, 0.0) < 0.05);
+        // Too few points to judge: no weight, or the floor.
+        assert_eq!(w.weight(9, 9, best, 0.0), 0.0);
+        assert_eq!(w.weight(9, 9, best, 0.1), 0.1);
+    }
+
+    #[test]
+    fn a_pose_fitted_to_a_handful_of_matches_does_not_set_the_bar() {
+        let w = SemanticWeighting::default();
+        // 30 of 30 agree, but its temporary pose has 4 inliers.
+        let best = w.best_ratio([(30, 30, 4), (22, 46, 40)].into_iter(), 12);
+        assert!((best - 22.0 / 46.0).abs() < 1e-12);
+        // With no reliable candidate, every candidate counts.
+        assert_eq!(w.best_ratio([(30, 30, 4), (22, 46, 5)].into_iter(), 12), 1.0);
     }
 }

@@ -343,16 +343,23 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
         let t = Instant::now();
         let mut total_score = 0f64;
         let mut weights = [0f64; MAX_REPORTED_CANDIDATES];
+        let weighting = self.config.semantic_weighting;
+        let scored = self.slots[..count].iter().filter_map(|s| {
+            let s = s.lock().ok()?;
+            let r = &s.result;
+            r.temporary_pose.is_some().then_some((r.semantic_score, r.semantic_projected, r.inliers))
+        });
+        let best_ratio = weighting.best_ratio(scored, self.config.min_inliers);
         for (i, slot) in self.slots[..count].iter().enumerate() {
             let Ok(slot) = slot.lock() else { continue };
             out.timings.matching_us += slot.micros[0];
             out.timings.temporary_pose_us += slot.micros[1];
             out.timings.semantic_us += slot.micros[2];
             out.degraded |= slot.skipped;
+            let r = &slot.result;
             weights[i] = match mode {
-                Mode::Semantic if slot.result.temporary_pose.is_some() => {
-                    let s = slot.result.semantic_score as f64;
-                    if s > 0.0 { s } else { self.config.zero_score_weight }
+                Mode::Semantic if r.temporary_pose.is_some() => {
+                    weighting.weight(r.semantic_score, r.semantic_projected, best_ratio, self.config.zero_score_weight)
                 }
                 Mode::Semantic => 0.0,
                 _ => 1.0,
@@ -370,9 +377,9 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             let w = weights[i] / total_score;
             slot.result.weight = w;
             let _ = out.candidates.push(slot.result);
-            if w <= 0.0 {
-                continue;
-            }
+            // Zero-weight matches are pooled too: RANSAC never draws them and weighted
+            // scoring ignores them, but those consistent with the chosen pose still count as
+            // its inliers and sharpen the refinement.
             for &(q, p) in &slot.pairs {
                 if self.pooled.len() == self.pooled.capacity() {
                     out.pooled_truncated += 1;

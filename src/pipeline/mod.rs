@@ -7,7 +7,7 @@ pub mod localizer;
 pub mod query;
 pub mod result;
 
-pub use config::{Capacities, LocalizerConfig, Mode, Pooling};
+pub use config::{Capacities, LocalizerConfig, Mode, Pooling, SemanticWeighting};
 pub use localizer::{LocalizeError, Localizer, LocalizerError};
 pub use query::{Query, QueryError};
 pub use result::{CandidateResult, Localization, StageTimings};

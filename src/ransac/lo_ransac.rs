@@ -94,6 +94,13 @@ pub struct RansacOptions {
     pub lo_rounds: u32,
     /// Levenberg-Marquardt iterations of the final refinement. Default: 20.
     pub final_iterations: u32,
+    /// Score models by the *weighted* MSAC cost `sum_i n p_i min(r_i^2, threshold^2)`,
+    /// `p_i` the sampling probability of correspondence `i` (so uniform weights give the
+    /// plain MSAC cost): the sampling weights then decide not only which models are drawn
+    /// but also which one wins, and zero-weight correspondences neither vote nor draw.
+    /// Turns the SPRT off (it tests counts, not weights). No effect without weights.
+    /// Default: false (weights bias sampling only, as in the paper).
+    pub weighted_scoring: bool,
 }
 
 /// How often (in iterations) the deadline is checked.
@@ -114,6 +121,7 @@ impl Default for RansacOptions {
             lo_iterations: 4,
             lo_rounds: 2,
             final_iterations: 20,
+            weighted_scoring: false,
         }
     }
 }
@@ -151,6 +159,8 @@ setters! {
     lo_rounds: u32,
     /// Sets [`RansacOptions::final_iterations`].
     final_iterations: u32,
+    /// Sets [`RansacOptions::weighted_scoring`].
+    weighted_scoring: bool,
 }
 
 /// Why the loop stopped sampling.
@@ -176,7 +186,8 @@ pub struct RansacStats {
     /// Sampling probability mass of the inliers (equals `inlier_ratio` for uniform weights);
     /// the quantity adaptive termination uses.
     pub weighted_inlier_ratio: f64,
-    /// MSAC cost of the returned model, `sum_i min(r_i^2, threshold^2)` in the estimator's
+    /// MSAC cost of the returned model, `sum_i min(r_i^2, threshold^2)` (weighted by `n p_i`
+    /// with [`RansacOptions::weighted_scoring`]) in the estimator's
     /// units (normalized image plane for absolute pose); lower is better.
     pub score: f64,
     /// Local optimizations run (one per new best model).
@@ -330,9 +341,12 @@ fn evaluate<E: Estimator>(
     order: &[u32],
     start: usize,
     sampler: &AliasSampler,
+    weighted: bool,
     evaluated: &mut u64,
 ) -> Evaluation {
     let (head, tail) = order.split_at(start.min(order.len()));
+    // Weighted MSAC scales each term by n p_i, so that uniform weights give the plain cost.
+    let mass_scale = order.len() as f64;
     let mut cost = 0.0;
     let mut num_inliers = 0u32;
     let mut inlier_mass = 0.0;
@@ -346,13 +360,14 @@ fn evaluate<E: Estimator>(
         let i = index as usize;
         let r2 = estimator.residual2(model, i);
         tested += 1;
+        let term_weight = if weighted { mass_scale * sampler.probability(i) } else { 1.0 };
         if r2 < threshold2 {
-            cost += r2;
+            cost += term_weight * r2;
             num_inliers += 1;
             inlier_mass += sampler.probability(i);
             likelihood_ratio *= inlier_factor;
         } else {
-            cost += threshold2;
+            cost += term_weight * threshold2;
             likelihood_ratio *= outlier_factor;
         }
         if cost >= bound {
@@ -466,6 +481,7 @@ pub fn run<E: Estimator>(
     let mut required = opts.max_iterations;
     let mut sample_buf = [0u32; 16];
     let mut models: FixedVec<E::Model, MAX_MODELS_PER_SAMPLE> = FixedVec::new();
+    let weighted = opts.weighted_scoring && !sampler.is_uniform();
 
     loop {
         if stats.iterations >= opts.max_iterations {
@@ -495,7 +511,7 @@ pub fn run<E: Estimator>(
         for model in models.iter() {
             stats.models += 1;
             let bound = best.as_ref().map_or(f64::INFINITY, |(_, b)| b.cost);
-            let test = (opts.early_rejection && sprt.active()).then_some(&sprt);
+            let test = (opts.early_rejection && !weighted && sprt.active()).then_some(&sprt);
             match evaluate(
                 estimator,
                 model,
@@ -505,6 +521,7 @@ pub fn run<E: Estimator>(
                 &workspace.order,
                 start,
                 sampler,
+                weighted,
                 &mut stats.residuals_evaluated,
             ) {
                 Evaluation::Hopeless { tested, consistent } => sprt.record_rejection(tested, consistent),
@@ -523,6 +540,7 @@ pub fn run<E: Estimator>(
                             n,
                             workspace,
                             sampler,
+                            weighted,
                             opts,
                             &mut stats.residuals_evaluated,
                         );
@@ -553,6 +571,7 @@ pub fn run<E: Estimator>(
                     &workspace.order,
                     0,
                     sampler,
+                    weighted,
                     &mut stats.residuals_evaluated,
                 ) {
                     if score.cost <= best.1.cost {
@@ -577,6 +596,7 @@ fn local_optimize<E: Estimator>(
     n: usize,
     workspace: &mut ConsensusWorkspace,
     sampler: &AliasSampler,
+    weighted: bool,
     opts: &RansacOptions,
     evaluated: &mut u64,
 ) -> (E::Model, Score) {
@@ -586,7 +606,7 @@ fn local_optimize<E: Estimator>(
             break;
         }
         let Some(refined) = estimator.refine(&current.0, &workspace.inliers, RefineStage::Local) else { break };
-        match evaluate(estimator, &refined, threshold2, current.1.cost, None, &workspace.order, 0, sampler, evaluated) {
+        match evaluate(estimator, &refined, threshold2, current.1.cost, None, &workspace.order, 0, sampler, weighted, evaluated) {
             Evaluation::Scored(score) if score.cost < current.1.cost => current = (refined, score),
             _ => break,
         }

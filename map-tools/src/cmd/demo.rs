@@ -29,9 +29,12 @@ pub struct Args {
     /// Localizer threads.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
-    /// Candidates per query.
+    /// Candidates per day query (the paper: 30).
     #[arg(long, default_value_t = 30)]
     pub k: usize,
+    /// Candidates per night query (the paper: 50).
+    #[arg(long, default_value_t = 50)]
+    pub night_k: usize,
     /// Debug pictures for the first N queries of the semantic run.
     #[arg(long, default_value_t = 12)]
     pub debug_queries: usize,
@@ -65,6 +68,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         let mut a = localize::Args::for_dataset(&map, &data, &poses);
         a.mode = mode;
         a.k = args.k;
+        a.night_k = Some(args.night_k);
         a.threads = args.threads;
         a.stats = Some(out.join(format!("stats_{name}.jsonl")));
         if mode == localize::ModeArg::Semantic {
@@ -80,7 +84,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     write_outputs(out.join("eval"), &rows)?;
     println!("\n4. eval: % of queries within (0.25 m, 2 deg) / (0.5 m, 5 deg) / (5 m, 10 deg)\n");
     println!("{}", format_table(&rows));
-    println!("latency per query ({} threads, k = {}):", args.threads, args.k);
+    println!("latency per query ({} threads, k = {} by day, {} at night):", args.threads, args.k, args.night_k);
     for (name, p50, p99) in &latency {
         println!("  {name:<10} p50 {p50:7.2} ms   p99 {p99:7.2} ms");
     }

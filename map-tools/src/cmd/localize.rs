@@ -1,5 +1,6 @@
 //! `map-tools localize`: localize a batch of queries against a map.
 
+use std::collections::HashSet;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -7,10 +8,11 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use semloc::map::Map;
-use semloc::pipeline::{Localizer, LocalizerConfig, Mode};
+use semloc::pipeline::{Localizer, LocalizerConfig, Mode, SemanticWeighting};
 
 use crate::dataset::DatasetPaths;
-use crate::import::text::write_poses;
+use crate::eval::NIGHT_CONDITIONS;
+use crate::import::text::{read_conditions, write_poses};
 use crate::localize::{QuerySources, debug, load_queries, stats_json};
 
 /// Arguments of `map-tools localize`.
@@ -43,9 +45,19 @@ pub struct Args {
     /// semantic (the paper), plain (no semantics) or retrieval (top-1 image pose).
     #[arg(long, value_enum, default_value = "semantic")]
     pub mode: ModeArg,
+    /// How semantic mode turns scores into RANSAC weights.
+    #[arg(long, value_enum, default_value = "agreement")]
+    pub weighting: WeightingArg,
     /// Candidates per query (the paper: 30 by day, 50 at night).
     #[arg(long, default_value_t = 30)]
     pub k: usize,
+    /// k for night queries (the paper: 30 by day, 50 at night); night = a condition named
+    /// in `--conditions` as `night` or `night-rain`. Default: `--k` for every query.
+    #[arg(long, value_name = "N")]
+    pub night_k: Option<usize>,
+    /// `name condition` per line, for `--night-k` (default: DATASET/conditions.txt).
+    #[arg(long, value_name = "FILE")]
+    pub conditions: Option<PathBuf>,
     /// Worker threads of the localizer.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
@@ -80,7 +92,10 @@ impl Args {
             global: None,
             pairs: None,
             mode: ModeArg::Semantic,
+            weighting: WeightingArg::Agreement,
             k: 30,
+            night_k: None,
+            conditions: None,
             threads: 2,
             threshold: 12.0,
             output: output.to_path_buf(),
@@ -108,6 +123,33 @@ impl From<ModeArg> for Mode {
             ModeArg::Semantic => Mode::Semantic,
             ModeArg::Plain => Mode::Plain,
             ModeArg::Retrieval => Mode::Retrieval,
+        }
+    }
+}
+
+/// `--weighting` values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum WeightingArg {
+    /// semloc: each candidate's label-agreement ratio relative to the best candidate's
+    /// gates its weight, and the weights score the final RANSAC's models too.
+    Agreement,
+    /// The paper exactly: weights are the consistent-point counts and bias RANSAC's
+    /// sampling only.
+    Paper,
+}
+
+impl WeightingArg {
+    /// Applies the choice to a configuration.
+    pub fn apply(self, config: &mut LocalizerConfig) {
+        match self {
+            WeightingArg::Agreement => {
+                config.semantic_weighting = SemanticWeighting::default();
+                config.final_ransac.weighted_scoring = true;
+            }
+            WeightingArg::Paper => {
+                config.semantic_weighting = SemanticWeighting::Count;
+                config.final_ransac.weighted_scoring = false;
+            }
         }
     }
 }
@@ -166,7 +208,23 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
     config.threads = args.threads;
     config.final_ransac.max_error_px = args.threshold;
     config.candidate_ransac.max_error_px = args.threshold;
+    args.weighting.apply(&mut config);
     let mut localizer = Localizer::new(&map, config).context("building the localizer")?;
+    let night: HashSet<String> = match args.night_k {
+        None => HashSet::new(),
+        Some(_) => {
+            let path = args
+                .conditions
+                .clone()
+                .or_else(|| ds.as_ref().map(|d| d.conditions.clone()))
+                .context("--night-k needs --conditions FILE (or --dataset DIR with conditions.txt)")?;
+            read_conditions(&path)?
+                .into_iter()
+                .filter(|(_, c)| NIGHT_CONDITIONS.contains(&c.as_str()))
+                .map(|(name, _)| name)
+                .collect()
+        }
+    };
 
     let bar = if verbose { ProgressBar::new(loaded.len() as u64) } else { ProgressBar::hidden() }.with_style(
         ProgressStyle::with_template("localize [{bar:40}] {pos}/{len} {per_sec} ({eta} left)").unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -183,6 +241,7 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
     let mut totals = Vec::with_capacity(loaded.len());
     for (qi, q) in loaded.iter().enumerate() {
         let query = q.as_query();
+        localizer.set_k(if night.contains(&q.name) { args.night_k.unwrap_or(args.k) } else { args.k });
         let result = localizer.localize(&query);
         bar.inc(1);
         match &result {
