@@ -54,7 +54,7 @@ pub fn write_debug<D: AsRef<[u8]>>(dir: &Path, map: &Map<D>, query: &LoadedQuery
         })
         .collect();
     if !bars.is_empty() {
-        crate::plot::bar_chart_png(dir.join(format!("{stem}.scores.png")), &format!("{}: semantic score per candidate", query.name), &bars)?;
+        crate::plot::bar_chart_png(dir.join(format!("{stem}.scores.png")), &format!("{}: consistent points per candidate (orange: largest RANSAC weight)", query.name), &bars)?;
     }
     Ok(())
 }
