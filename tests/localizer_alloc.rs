@@ -20,27 +20,34 @@ fn localize_does_not_allocate() {
     std::hint::black_box(vec![0u8; 64]);
     assert!(probe.change().allocations > 0);
 
+    // Every localizer lives to the end of the test: a dropped localizer's pool threads
+    // exit asynchronously (freeing and allocating in thread teardown), which would land in
+    // a later localizer's measured region.
+    let mut localizers = Vec::new();
     for threads in [1, 2] {
         for mode in [Mode::Semantic, Mode::Plain, Mode::Retrieval] {
             let mut config = LocalizerConfig::default();
             config.threads = threads;
             config.mode = mode;
-            let mut localizer = Localizer::new(&map, config).unwrap();
-            // Warm-up: thread-local latches of the pool are set up on first use.
-            for q in &tiny.queries {
-                let _ = localizer.localize(&common::query(q));
-            }
-            let region = Region::new(GLOBAL);
-            let mut localized = 0;
-            for q in &tiny.queries {
-                let result = localizer.localize(&common::query(q)).unwrap();
-                localized += result.success() as usize;
-                drop(result);
-            }
-            let stats = region.change();
-            assert_eq!(stats.allocations, 0, "{threads} threads, {mode:?}: {stats:?}");
-            assert_eq!(stats.reallocations, 0, "{threads} threads, {mode:?}: {stats:?}");
-            assert!(localized > 0, "{mode:?} localized nothing");
+            localizers.push((threads, mode, Localizer::new(&map, config).unwrap()));
         }
+    }
+    for (threads, mode, localizer) in &mut localizers {
+        let (threads, mode) = (*threads, *mode);
+        // Warm-up: thread-local latches of the pool are set up on first use.
+        for q in &tiny.queries {
+            let _ = localizer.localize(&common::query(q));
+        }
+        let region = Region::new(GLOBAL);
+        let mut localized = 0;
+        for q in &tiny.queries {
+            let result = localizer.localize(&common::query(q)).unwrap();
+            localized += result.success() as usize;
+            drop(result);
+        }
+        let stats = region.change();
+        assert_eq!(stats.allocations, 0, "{threads} threads, {mode:?}: {stats:?}");
+        assert_eq!(stats.reallocations, 0, "{threads} threads, {mode:?}: {stats:?}");
+        assert!(localized > 0, "{mode:?} localized nothing");
     }
 }
