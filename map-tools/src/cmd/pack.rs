@@ -17,7 +17,8 @@ use crate::import::hloc_features::HlocFeatures;
 use crate::import::nvm::{NvmIntrinsics, read_nvm};
 use crate::import::labels::{LabelFormat, label_path, read_label_png, sample_label};
 use crate::model::ImageDef;
-use crate::pack::{FloatEncoding, PackOptions, PackSources, compile, write::write_packed};
+use crate::pack::write::{self, write_packed};
+use crate::pack::{FloatEncoding, PackOptions, PackSources, compile};
 
 /// Arguments of `map-tools pack`.
 #[derive(clap::Args, Debug)]
@@ -138,6 +139,8 @@ fn resolve(args: &Args) -> Result<Inputs> {
 pub fn run(args: Args) -> Result<ExitCode> {
     let started = Instant::now();
     let inputs = resolve(&args)?;
+    // Progress goes to stderr and indicatif draws nothing when stderr is not a terminal.
+    let stage = stage_spinner("reading the model");
     let recon = match &args.nvm {
         None => read_model(&inputs.sfm).with_context(|| format!("reading the SfM model {}", inputs.sfm.display()))?,
         Some(nvm) => {
@@ -153,6 +156,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             read_nvm(nvm, &intrinsics).with_context(|| format!("reading the NVM model {}", nvm.display()))?
         }
     };
+    stage.finish_and_clear();
     eprintln!("model {}: {} cameras, {} images, {} points", inputs.sfm.display(), recon.cameras.len(), recon.images.len(), recon.points.len());
 
     let mut source: Box<dyn FeatureSource> = match (&inputs.database, &inputs.features) {
@@ -160,9 +164,22 @@ pub fn run(args: Args) -> Result<ExitCode> {
         (None, Some(h5)) => Box::new(HlocFeatures::open(h5)?),
         (None, None) => unreachable!("resolve() demands one"),
     };
-    let style = ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} ({eta} left)").unwrap_or_else(|_| ProgressStyle::default_bar());
-    let feature_bar = ProgressBar::new(recon.images.len() as u64).with_style(style.clone()).with_message("features");
+    let style = ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} images ({elapsed} so far, {eta} left)")
+        .unwrap_or_else(|_| ProgressStyle::default_bar());
+    let images = recon.images.len() as u64;
+    // Label voting reads every label image before the features are read: the labels bar
+    // is cleared when the features bar starts.
+    let label_bar = ProgressBar::new(images).with_style(style.clone()).with_message("labels");
+    let feature_bar = ProgressBar::new(images).with_style(style.clone()).with_message("features");
     let mut features = |img: &ImageDef| {
+        if feature_bar.position() == 0 {
+            label_bar.finish_and_clear();
+        }
+        if feature_bar.position() >= images {
+            // int8 descriptors take a second pass once the map-wide scale is known.
+            feature_bar.reset();
+            feature_bar.set_message("int8 pass");
+        }
         feature_bar.inc(1);
         source.features_by_name(&img.name)
     };
@@ -171,7 +188,6 @@ pub fn run(args: Args) -> Result<ExitCode> {
         LabelFormatArg::Trainids => LabelFormat::TrainIds,
         LabelFormatArg::Labelids => LabelFormat::LabelIds,
     };
-    let label_bar = ProgressBar::new(recon.images.len() as u64).with_style(style).with_message("labels");
     let cameras = &recon.cameras;
     let labels_dir = inputs.labels.clone();
     let load_labels = |img: &ImageDef| -> Result<Box<dyn Fn([f64; 2]) -> u8>> {
@@ -190,7 +206,19 @@ pub fn run(args: Args) -> Result<ExitCode> {
         Some(p) => Some(read_global_descriptors(p).with_context(|| format!("reading global descriptors {}", p.display()))?),
         None => None,
     };
-    let opts = PackOptions { global_dims: args.global_dims, float_encoding: args.descriptors, theta_floor_deg: args.theta_floor_deg, ..PackOptions::default() };
+    // Descriptors are spilled next to the output (same disk, never a RAM-backed /tmp)
+    // so memory does not grow with observations x descriptor bytes.
+    let spill_dir = match args.output.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let opts = PackOptions {
+        global_dims: args.global_dims,
+        float_encoding: args.descriptors,
+        theta_floor_deg: args.theta_floor_deg,
+        spill_dir: Some(spill_dir),
+        ..PackOptions::default()
+    };
     let sources = PackSources {
         features: &mut features,
         labels: if inputs.labels.is_some() { Some(&load_labels) } else { None },
@@ -219,12 +247,19 @@ pub fn run(args: Args) -> Result<ExitCode> {
         },
     })
     .to_string();
-    let summary = crate::atomic::write_atomically(&args.output, |w| {
-        write_packed(&packed, &provenance, w)?;
+    let expected_bytes = write::approximate_file_len(&packed, &provenance);
+    let write_bar = ProgressBar::new(expected_bytes)
+        .with_style(
+            ProgressStyle::with_template("{msg:>12} [{bar:40}] {bytes}/{total_bytes} ({eta} left)")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        )
+        .with_message("writing");
+    crate::atomic::write_atomically(&args.output, |w| {
+        write_packed(&packed, &provenance, write_bar.wrap_write(w))?;
         Ok(())
     })
     .with_context(|| format!("writing {}", args.output.display()))?;
-    let _ = summary;
+    write_bar.finish_and_clear();
 
     let s = &packed.stats;
     println!("packed {} in {:.1} s", args.output.display(), started.elapsed().as_secs_f64());
@@ -252,6 +287,15 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let written = std::fs::metadata(&args.output).map(|m| m.len()).unwrap_or(0);
     println!("  file          {written} bytes");
     Ok(ExitCode::SUCCESS)
+}
+
+/// A spinner naming a stage that has no count to show.
+fn stage_spinner(what: &'static str) -> ProgressBar {
+    let bar = ProgressBar::new_spinner()
+        .with_style(ProgressStyle::with_template("{spinner} {msg} ({elapsed})").unwrap_or_else(|_| ProgressStyle::default_spinner()))
+        .with_message(what);
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    bar
 }
 
 /// CRC-32 of the model files, so the provenance pins the exact input.

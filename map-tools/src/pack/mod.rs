@@ -16,6 +16,7 @@
 
 pub mod grid;
 pub mod labels;
+pub mod descriptors;
 pub mod pca;
 pub mod write;
 
@@ -28,6 +29,7 @@ use semloc::semantics::VisibilityStats;
 use semloc::semantics::classes::{IGNORE_LABEL, NUM_CLASSES, is_dynamic};
 
 use crate::model::{DescriptorData, GlobalDescriptors, ImageDef, ImageFeatures, Reconstruction};
+use descriptors::{DescriptorBytes, DescriptorSink};
 use grid::GroundGrid;
 use pca::Pca;
 
@@ -52,11 +54,15 @@ pub struct PackOptions {
     pub theta_floor_deg: f64,
     /// Mean points per grid cell the cell size aims at.
     pub points_per_cell: f64,
+    /// Folder for an anonymous temporary file holding the descriptor section while the
+    /// map is compiled (`None`: in memory). The file is as large as the section; put it on
+    /// the output's disk, not on a RAM-backed `/tmp`.
+    pub spill_dir: Option<std::path::PathBuf>,
 }
 
 impl Default for PackOptions {
     fn default() -> Self {
-        Self { global_dims: None, float_encoding: FloatEncoding::F16, theta_floor_deg: 10.0, points_per_cell: 256.0 }
+        Self { global_dims: None, float_encoding: FloatEncoding::F16, theta_floor_deg: 10.0, points_per_cell: 256.0, spill_dir: None }
     }
 }
 
@@ -161,8 +167,9 @@ pub struct PackedMap {
     pub descriptor_kind: StoredDescriptors,
     /// Descriptor dimension.
     pub descriptor_dim: usize,
-    /// `observations * dim * element size` bytes, same order as observations.
-    pub descriptors: Vec<u8>,
+    /// `observations * dim * element size` bytes, same order as observations, in memory
+    /// or spilled to a temporary file ([`PackOptions::spill_dir`]).
+    pub descriptors: DescriptorBytes,
     /// Global descriptors, if given.
     pub global: Option<PackedGlobal>,
     /// The ground grid, in the local frame.
@@ -309,27 +316,23 @@ pub fn compile(recon: &Reconstruction, sources: PackSources<'_>, opts: &PackOpti
         });
     }
 
-    // 5. Observations and descriptors, image by image.
+    // 5. Observations and descriptors, image by image. Each image's kept rows are encoded
+    // and appended to the sink as soon as its features are read, so memory holds one
+    // image's features, never all descriptors as floats. int8 needs the map-wide scale
+    // first: its rows are encoded in a second pass over the features.
     let mut packed_images = Vec::with_capacity(images.len());
     let mut observations = Vec::new();
-    let mut descriptors = Vec::new();
-    let mut float_rows: Vec<f32> = Vec::new();
+    let mut sink = DescriptorSink::new(opts.spill_dir.as_deref())?;
     let mut descriptor_dim: Option<usize> = None;
     let mut is_float: Option<bool> = None;
+    let mut max_abs = 0f32;
+    let mut kept_keypoints: Vec<usize> = Vec::new();
+    let mut row_bytes: Vec<u8> = Vec::new();
     for img in &images {
         let obs_start = observations.len() as u64;
-        let feats = (sources.features)(img).with_context(|| format!("features of image {} ({})", img.id, img.name))?;
-        if feats.keypoints.len() != feats.descriptors.count() {
-            bail!("features of image {}: {} keypoints but {} descriptors", img.name, feats.keypoints.len(), feats.descriptors.count());
-        }
+        let feats = read_features(sources.features, img, &mut descriptor_dim, &mut is_float)?;
         let dim = feats.descriptors.dim();
-        if *descriptor_dim.get_or_insert(dim) != dim {
-            bail!("features of image {}: descriptor dimension {dim} differs from the other images' {}", img.name, descriptor_dim.unwrap_or(0));
-        }
-        let float = matches!(feats.descriptors, DescriptorData::F32 { .. });
-        if *is_float.get_or_insert(float) != float {
-            bail!("features of image {}: mixes uint8 and float descriptors with other images", img.name);
-        }
+        kept_keypoints.clear();
         for (k, p2d) in img.points2d.iter().enumerate() {
             let Some(id) = p2d.point3d_id else { continue };
             let Some(&dense_id) = dense.get(&id) else {
@@ -350,9 +353,25 @@ pub fn compile(recon: &Reconstruction, sources: PackSources<'_>, opts: &PackOpti
                 );
             }
             observations.push(PackedObservation { xy: [p2d.xy[0] as f32, p2d.xy[1] as f32], point: new });
-            match &feats.descriptors {
-                DescriptorData::U8 { data, .. } => descriptors.extend_from_slice(&data[k * dim..(k + 1) * dim]),
-                DescriptorData::F32 { data, .. } => float_rows.extend_from_slice(&data[k * dim..(k + 1) * dim]),
+            kept_keypoints.push(k);
+        }
+        match (&feats.descriptors, opts.float_encoding) {
+            (DescriptorData::U8 { data, .. }, _) => {
+                for &k in &kept_keypoints {
+                    sink.write(&data[k * dim..(k + 1) * dim])?;
+                }
+            }
+            (DescriptorData::F32 { data, .. }, FloatEncoding::F16) => {
+                row_bytes.clear();
+                for &k in &kept_keypoints {
+                    row_bytes.extend(data[k * dim..(k + 1) * dim].iter().flat_map(|v| half::f16::from_f32(*v).to_bits().to_le_bytes()));
+                }
+                sink.write(&row_bytes)?;
+            }
+            (DescriptorData::F32 { data, .. }, FloatEncoding::Int8) => {
+                for &k in &kept_keypoints {
+                    max_abs = data[k * dim..(k + 1) * dim].iter().fold(max_abs, |m, v| m.max(v.abs()));
+                }
             }
         }
         packed_images.push(PackedImage {
@@ -365,24 +384,50 @@ pub fn compile(recon: &Reconstruction, sources: PackSources<'_>, opts: &PackOpti
         });
     }
     let descriptor_dim = descriptor_dim.unwrap_or(0);
-    let descriptor_kind = if is_float == Some(true) {
-        match opts.float_encoding {
-            FloatEncoding::F16 => {
-                descriptors = float_rows.iter().flat_map(|v| half::f16::from_f32(*v).to_bits().to_le_bytes()).collect();
-                StoredDescriptors::F16
+    let descriptor_kind = match (is_float, opts.float_encoding) {
+        (Some(true), FloatEncoding::F16) => StoredDescriptors::F16,
+        (Some(true), FloatEncoding::Int8) => {
+            let scale = if max_abs > 0.0 { max_abs / 127.0 } else { 1.0 };
+            // Second pass: quantise with the scale, keeping the float and dequantised rows
+            // of the few images the recall estimate compares.
+            let pair_starts = recall_pair_starts(images.len());
+            let sampled: std::collections::BTreeSet<usize> = pair_starts.iter().flat_map(|&i| [i, i + 1]).collect();
+            let mut sample_rows: BTreeMap<usize, SampleRows> = BTreeMap::new();
+            for (row, (img, packed)) in images.iter().zip(&packed_images).enumerate() {
+                let mut dim_check = Some(descriptor_dim);
+                let mut float_check = Some(true);
+                let feats = read_features(sources.features, img, &mut dim_check, &mut float_check)?;
+                let DescriptorData::F32 { data, .. } = &feats.descriptors else {
+                    bail!("features of image {}: float on the first read, uint8 on the second", img.name);
+                };
+                let keys = img.points2d.iter().enumerate().filter_map(|(k, p2d)| {
+                    let new = new_index[*dense.get(&p2d.point3d_id?)? as usize];
+                    (new != u32::MAX).then_some(k)
+                });
+                row_bytes.clear();
+                let mut exact = Vec::new();
+                for k in keys {
+                    let values = data.get(k * descriptor_dim..(k + 1) * descriptor_dim).with_context(|| format!("features of image {}: keypoint {k} changed between reads", img.name))?;
+                    row_bytes.extend(values.iter().map(|v| (v / scale).round().clamp(-127.0, 127.0) as i8 as u8));
+                    if sampled.contains(&row) {
+                        exact.extend_from_slice(values);
+                    }
+                }
+                if row_bytes.len() != packed.obs_count as usize * descriptor_dim {
+                    bail!("features of image {}: the kept keypoints changed between reads", img.name);
+                }
+                sink.write(&row_bytes)?;
+                if sampled.contains(&row) {
+                    let quantised = row_bytes.iter().map(|&b| b as i8 as f32 * scale).collect();
+                    sample_rows.insert(row, SampleRows { exact, quantised });
+                }
             }
-            FloatEncoding::Int8 => {
-                let max = float_rows.iter().fold(0f32, |m, v| m.max(v.abs()));
-                let scale = if max > 0.0 { max / 127.0 } else { 1.0 };
-                descriptors = float_rows.iter().map(|v| (v / scale).round().clamp(-127.0, 127.0) as i8 as u8).collect();
-                let dequantised: Vec<f32> = descriptors.iter().map(|&b| b as i8 as f32 * scale).collect();
-                stats.int8_recall = quantisation_recall(&packed_images, descriptor_dim, &float_rows, &dequantised);
-                StoredDescriptors::I8 { scale }
-            }
+            stats.int8_recall = quantisation_recall(&sample_rows, &pair_starts, descriptor_dim);
+            StoredDescriptors::I8 { scale }
         }
-    } else {
-        StoredDescriptors::U8
+        _ => StoredDescriptors::U8,
     };
+    let descriptors = sink.finish()?;
 
     // 6. Global descriptors.
     let global = match sources.global {
@@ -412,41 +457,79 @@ pub fn compile(recon: &Reconstruction, sources: PackSources<'_>, opts: &PackOpti
 /// Image pairs sampled to measure what int8 quantisation costs.
 const RECALL_PAIRS: usize = 20;
 
-/// The fraction of ratio-test (0.9) matches between consecutive images (up to
-/// [`RECALL_PAIRS`] pairs spread over the map) found with the float descriptors that the
-/// quantised ones find too. `None` when no pair has a match.
-fn quantisation_recall(images: &[PackedImage], dim: usize, exact: &[f32], quantised: &[f32]) -> Option<f64> {
-    fn ratio_matches(rows: &[f32], dim: usize, a: &PackedImage, b: &PackedImage) -> Vec<(usize, usize)> {
-        let row = |i: u64| &rows[i as usize * dim..(i as usize + 1) * dim];
+/// One sampled image's kept descriptor rows: float and dequantised int8.
+struct SampleRows {
+    exact: Vec<f32>,
+    quantised: Vec<f32>,
+}
+
+/// First images (rows in image order) of the consecutive pairs `(i, i + 1)`, up to
+/// [`RECALL_PAIRS`] of them spread over the map, that [`quantisation_recall`] compares.
+fn recall_pair_starts(num_images: usize) -> Vec<usize> {
+    if num_images < 2 {
+        return Vec::new();
+    }
+    let step = (num_images - 1).div_ceil(RECALL_PAIRS).max(1);
+    (0..num_images - 1).step_by(step).collect()
+}
+
+/// The fraction of ratio-test (0.9) matches between the consecutive sampled images (see
+/// [`recall_pair_starts`]) found with the float descriptors that the quantised ones find too.
+/// `None` when no pair has a match.
+fn quantisation_recall(rows: &BTreeMap<usize, SampleRows>, pair_starts: &[usize], dim: usize) -> Option<f64> {
+    fn ratio_matches(a: &[f32], b: &[f32], dim: usize) -> Vec<(usize, usize)> {
         let mut out = Vec::new();
-        for qa in a.obs_start..a.obs_start + u64::from(a.obs_count) {
+        for (qa, row_a) in a.chunks_exact(dim).enumerate() {
             let (mut best, mut second, mut arg) = (f32::INFINITY, f32::INFINITY, 0usize);
-            for qb in b.obs_start..b.obs_start + u64::from(b.obs_count) {
-                let d: f32 = row(qa).iter().zip(row(qb)).map(|(x, y)| (x - y) * (x - y)).sum();
+            for (qb, row_b) in b.chunks_exact(dim).enumerate() {
+                let d: f32 = row_a.iter().zip(row_b).map(|(x, y)| (x - y) * (x - y)).sum();
                 if d < best {
-                    (second, best, arg) = (best, d, qb as usize);
+                    (second, best, arg) = (best, d, qb);
                 } else if d < second {
                     second = d;
                 }
             }
             if best < 0.81 * second {
-                out.push((qa as usize, arg));
+                out.push((qa, arg));
             }
         }
         out
     }
-    if dim == 0 || images.len() < 2 {
+    if dim == 0 {
         return None;
     }
-    let step = (images.len() - 1).div_ceil(RECALL_PAIRS).max(1);
     let (mut kept, mut total) = (0usize, 0usize);
-    for i in (0..images.len() - 1).step_by(step) {
-        let reference = ratio_matches(exact, dim, &images[i], &images[i + 1]);
-        let found = ratio_matches(quantised, dim, &images[i], &images[i + 1]);
+    for i in pair_starts {
+        let (Some(a), Some(b)) = (rows.get(i), rows.get(&(i + 1))) else { continue };
+        let reference = ratio_matches(&a.exact, &b.exact, dim);
+        let found = ratio_matches(&a.quantised, &b.quantised, dim);
         total += reference.len();
         kept += reference.iter().filter(|m| found.contains(m)).count();
     }
     (total > 0).then(|| kept as f64 / total as f64)
+}
+
+/// Reads one image's features and checks them against the other images' (same
+/// dimension, same scalar type, one descriptor per keypoint).
+fn read_features(
+    features: &mut dyn FnMut(&ImageDef) -> Result<ImageFeatures>,
+    img: &ImageDef,
+    descriptor_dim: &mut Option<usize>,
+    is_float: &mut Option<bool>,
+) -> Result<ImageFeatures> {
+    let feats = features(img).with_context(|| format!("features of image {} ({})", img.id, img.name))?;
+    if feats.keypoints.len() != feats.descriptors.count() {
+        bail!("features of image {}: {} keypoints but {} descriptors", img.name, feats.keypoints.len(), feats.descriptors.count());
+    }
+    let dim = feats.descriptors.dim();
+    if *descriptor_dim.get_or_insert(dim) != dim {
+        bail!("features of image {}: descriptor dimension {dim} differs from the other images' {}", img.name, descriptor_dim.unwrap_or(0));
+    }
+    let float = matches!(feats.descriptors, DescriptorData::F32 { .. });
+    if *is_float.get_or_insert(float) != float {
+        bail!("features of image {}: mixes uint8 and float descriptors with other images", img.name);
+    }
+    Ok(feats)
 }
 
 fn pack_global(g: &GlobalDescriptors, images: &[&ImageDef], dims: Option<usize>) -> Result<PackedGlobal> {
@@ -534,10 +617,11 @@ mod tests {
         assert!(map.points.iter().all(|p| p.label == 2));
         assert_eq!(map.observations.len(), 9, "3 kept points x 3 images");
         assert_eq!(map.descriptors.len(), 9 * 4);
+        let descriptors = map.descriptors.in_memory().expect("no spill folder given");
         // Observations keep their descriptors: image 1's keypoint k has value k*10+1.
         let img0 = &map.images[0];
         assert_eq!((img0.obs_start, img0.obs_count), (0, 3));
-        assert_eq!(map.descriptors[0], 11);
+        assert_eq!(descriptors[0], 11);
         // Local frame: the pose maps local points like the original maps world points.
         let world = DVec3::new(0.0, 0.0, 10.0);
         let orig = recon.images[&1].pose.transform(world);
@@ -547,6 +631,41 @@ mod tests {
         let p = map.points.iter().find(|p| (p.position[2] as f64 + map.origin.z - 10.0).abs() < 1e-4).unwrap();
         assert!((p.d_min - 10.0).abs() < 1e-4 && (p.d_max - 101f32.sqrt()).abs() < 1e-4);
         assert!(*map.grid_cells.last().unwrap() as usize == map.points.len());
+    }
+
+    /// Spilled descriptors are spliced into exactly the bytes `write_map` writes from
+    /// memory, for every descriptor storage and with sections after the descriptors.
+    #[test]
+    fn spilled_descriptors_write_the_same_bytes() {
+        let recon = scene();
+        let float_features = |img: &ImageDef| -> Result<ImageFeatures> {
+            let f = features(img)?;
+            let DescriptorData::U8 { dim, data } = f.descriptors else { unreachable!() };
+            let data = data.iter().enumerate().map(|(i, &v)| v as f32 * 0.37 - (i % 5) as f32).collect();
+            Ok(ImageFeatures { keypoints: f.keypoints, descriptors: DescriptorData::F32 { dim, data } })
+        };
+        let global = GlobalDescriptors {
+            names: (0..3).map(|i| format!("db/{i}.jpg")).collect(),
+            dim: 4,
+            data: vec![1.0, 0.2, 0.3, 0.1, 0.1, 1.0, 0.4, 0.2, 0.5, 0.3, 1.0, 0.7],
+        };
+        let spill = tempfile::tempdir().unwrap();
+        for (float, encoding) in [(false, FloatEncoding::F16), (true, FloatEncoding::F16), (true, FloatEncoding::Int8)] {
+            let mut bytes = Vec::new();
+            for spill_dir in [None, Some(spill.path().to_path_buf())] {
+                let opts = PackOptions { float_encoding: encoding, global_dims: Some(2), spill_dir: spill_dir.clone(), ..PackOptions::default() };
+                let mut feats: Box<dyn FnMut(&ImageDef) -> Result<ImageFeatures>> = if float { Box::new(float_features) } else { Box::new(features) };
+                let map = compile(&recon, PackSources { features: &mut *feats, labels: None, global: Some(&global) }, &opts).unwrap();
+                assert_eq!(map.descriptors.in_memory().is_none(), spill_dir.is_some());
+                let mut out = Vec::new();
+                let summary = write::write_packed(&map, r#"{"test":1}"#, &mut out).unwrap();
+                assert_eq!(summary.total_bytes, out.len() as u64);
+                semloc::map::Map::from_bytes(out.as_slice()).unwrap().verify().unwrap();
+                bytes.push((out, summary));
+            }
+            assert!(bytes[0].0 == bytes[1].0, "float {float} {encoding:?}: spilled and in-memory maps differ");
+            assert_eq!(bytes[0].1, bytes[1].1, "float {float} {encoding:?}: summaries differ");
+        }
     }
 
     #[test]
@@ -569,16 +688,31 @@ mod recall_tests {
     #[test]
     fn int8_recall_is_measured_on_float_descriptors() {
         // Two images whose 20 float descriptors match one to one.
-        let img = |start| PackedImage { name: String::new(), camera: 0, pose_local: Pose::IDENTITY, obs_start: start, obs_count: 20 };
-        let images = [img(0), img(20)];
         let mut rng = semloc::rng::SplitMix64::new(9);
         let base: Vec<f32> = (0..20 * 8).map(|_| rng.normal() as f32).collect();
-        let mut rows = base.clone();
-        rows.extend(base.iter().map(|v| v + 0.01));
-        assert_eq!(quantisation_recall(&images, 8, &rows, &rows), Some(1.0));
+        let shifted: Vec<f32> = base.iter().map(|v| v + 0.01).collect();
+        let coarse = |rows: &[f32]| -> Vec<f32> { rows.iter().map(|v| (v * 0.5).round() * 2.0).collect() };
+        let exact = BTreeMap::from([
+            (0, SampleRows { exact: base.clone(), quantised: base.clone() }),
+            (1, SampleRows { exact: shifted.clone(), quantised: shifted.clone() }),
+        ]);
+        assert_eq!(quantisation_recall(&exact, &[0], 8), Some(1.0));
         // Coarse quantisation loses matches.
-        let coarse: Vec<f32> = rows.iter().map(|v| (v * 0.5).round() * 2.0).collect();
-        let r = quantisation_recall(&images, 8, &rows, &coarse).unwrap();
+        let lossy = BTreeMap::from([
+            (0, SampleRows { exact: base.clone(), quantised: coarse(&base) }),
+            (1, SampleRows { exact: shifted.clone(), quantised: coarse(&shifted) }),
+        ]);
+        let r = quantisation_recall(&lossy, &[0], 8).unwrap();
         assert!(r < 1.0, "{r}");
+        assert_eq!(quantisation_recall(&lossy, &[], 8), None, "no pair, no estimate");
+    }
+
+    #[test]
+    fn recall_pairs_are_spread_and_disjoint() {
+        assert!(recall_pair_starts(1).is_empty());
+        assert_eq!(recall_pair_starts(3), vec![0, 1]);
+        let starts = recall_pair_starts(1000);
+        assert!(starts.len() <= RECALL_PAIRS && starts.len() >= RECALL_PAIRS - 1, "{starts:?}");
+        assert!(starts.windows(2).all(|w| w[1] >= w[0] + 2), "{starts:?}");
     }
 }
