@@ -55,6 +55,12 @@ pub struct Args {
     /// Output poses, visuallocalization.net format (`name qw qx qy qz tx ty tz`).
     #[arg(short = 'o', long = "output", value_name = "POSES")]
     pub output: PathBuf,
+    /// Query names in the output: as listed (`full`), the file name only (`file`, as
+    /// Aachen Day-Night submissions name queries), or camera folder and file name
+    /// (`camera-file`, as RobotCar Seasons submissions do: `night/rear/T.jpg` -> `rear/T.jpg`,
+    /// hloc's `prepend_camera_name`).
+    #[arg(long, value_enum, default_value = "full")]
+    pub submission_names: SubmissionNames,
     /// One JSON object per query: name, mode, success, inliers, timings, candidates.
     #[arg(long, value_name = "STATS.jsonl")]
     pub stats: Option<PathBuf>,
@@ -84,6 +90,7 @@ impl Args {
             threads: 2,
             threshold: 12.0,
             output: output.to_path_buf(),
+            submission_names: SubmissionNames::Full,
             stats: None,
             debug_dir: None,
             debug_limit: usize::MAX,
@@ -109,6 +116,30 @@ impl From<ModeArg> for Mode {
             ModeArg::Plain => Mode::Plain,
             ModeArg::Retrieval => Mode::Retrieval,
         }
+    }
+}
+
+/// `--submission-names` values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SubmissionNames {
+    /// The names as the query list has them.
+    Full,
+    /// The file name only.
+    File,
+    /// The parent folder (the camera) and the file name.
+    CameraFile,
+}
+
+impl SubmissionNames {
+    /// The output name of query `name`.
+    pub fn apply(self, name: &str) -> &str {
+        let mut slashes = name.rmatch_indices('/').map(|(i, _)| i);
+        let cut = match self {
+            Self::Full => None,
+            Self::File => slashes.next(),
+            Self::CameraFile => slashes.nth(1),
+        };
+        cut.map_or(name, |i| &name[i + 1..])
     }
 }
 
@@ -206,7 +237,8 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
     if let Some(mut out) = stats_out {
         out.flush()?;
     }
-    write_poses(&args.output, &poses)?;
+    let named: Vec<(String, semloc::geometry::Pose)> = poses.iter().map(|(n, p)| (args.submission_names.apply(n).to_string(), *p)).collect();
+    write_poses(&args.output, &named)?;
     let report = BatchReport { poses, failed, latencies_us: totals, queries: loaded.len() };
     if !verbose {
         return Ok(report);

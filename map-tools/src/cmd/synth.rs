@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use crate::synth::layout::{Layout, generate_and_write_robotcar, robotcar_config};
 use crate::synth::{Size, SynthConfig, generate_and_write};
 
 /// Arguments of `map-tools synth`.
@@ -41,6 +42,11 @@ pub struct Args {
     /// Worker threads (0: all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Folder layout: semloc's dataset folder, or RobotCar Seasons' names and files
+    /// (NVM model, intrinsics files, per-condition query lists; 1024 x 1024 images, focal
+    /// 400 unless --focal).
+    #[arg(long, value_enum, default_value = "default")]
+    pub layout: Layout,
 }
 
 /// Runs the subcommand.
@@ -69,8 +75,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         anyhow::ensure!(s >= 1, "--label-scale must be at least 1");
         config.label_scale = s;
     }
-    let s = generate_and_write(&config, &args.output)?;
-    println!("synth {:?} seed {} -> {}", args.size, args.seed, args.output.display());
+    let s = match args.layout {
+        Layout::Default => generate_and_write(&config, &args.output)?,
+        Layout::RobotCar => {
+            robotcar_config(&mut config, args.focal.is_some())?;
+            let started = std::time::Instant::now();
+            let mut s = generate_and_write_robotcar(&config, &args.output)?.summary();
+            s.write_secs = started.elapsed().as_secs_f64();
+            s
+        }
+    };
+    println!("synth {:?} seed {} -> {} ({:?} layout)", args.size, args.seed, args.output.display(), args.layout);
     println!("  route           {:.0} m", s.route_length);
     println!("  db images       {}", s.db_images);
     println!("  landmarks       {}", s.landmarks);

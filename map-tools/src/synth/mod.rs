@@ -24,6 +24,7 @@ pub mod conditions;
 pub mod features;
 pub mod global;
 pub mod labels;
+pub mod layout;
 pub mod overview;
 pub mod scene;
 pub mod trajectory;
