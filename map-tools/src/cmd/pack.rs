@@ -224,7 +224,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         labels: if inputs.labels.is_some() { Some(&load_labels) } else { None },
         global: global.as_ref(),
     };
-    let packed = compile(&recon, sources, &opts)?;
+    let packed = compile(&recon, sources, &opts).with_context(|| format!("packing {}", args.output.display()))?;
     feature_bar.finish_and_clear();
     label_bar.finish_and_clear();
 

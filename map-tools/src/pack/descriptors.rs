@@ -94,7 +94,7 @@ impl DescriptorSink {
             None => Ok(Self::Memory(Vec::new())),
             Some(dir) => {
                 let file = tempfile::tempfile_in(dir)
-                    .with_context(|| format!("cannot create a temporary descriptor file in {}", dir.display()))?;
+                    .with_context(|| format!("cannot create a temporary file in {} for the descriptor section", dir.display()))?;
                 Ok(Self::File { writer: BufWriter::with_capacity(1 << 20, file), hasher: crc32fast::Hasher::new(), len: 0 })
             }
         }
