@@ -42,6 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &MapContents {
             meta,
             descriptors: &wide,
+            descriptor_source: None,
             ..example.contents()
         },
     )?;
@@ -93,6 +94,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         points: &[],
         observations: &[],
         descriptors: &[],
+        descriptor_source: None,
         global: None,
         pca: None,
         grid: &grid,

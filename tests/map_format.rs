@@ -7,7 +7,7 @@ use std::mem::{offset_of, size_of};
 use semloc::map::layout::{self, Header, SectionEntry};
 use semloc::map::{
     CameraRecord, ExampleMap, ImageRecord, Map, MapContents, MapError, MapMeta, ObservationRecord, PointRecord,
-    SectionKind, U32, U64, write_map,
+    SectionKind, SectionSource, U32, U64, write_map,
 };
 use semloc::rng::SplitMix64;
 use zerocopy::{FromBytes, IntoBytes};
@@ -344,6 +344,43 @@ fn writer_is_deterministic() {
     assert_ne!(a, example_bytes(12));
 }
 
+/// Descriptor bytes handed to the writer as a stream, optionally lying about them.
+#[derive(Debug)]
+struct StreamedBytes {
+    bytes: Vec<u8>,
+    declared_crc: u32,
+}
+
+impl SectionSource for StreamedBytes {
+    fn len(&self) -> u64 {
+        self.bytes.len() as u64
+    }
+    fn crc32(&self) -> u32 {
+        self.declared_crc
+    }
+    fn write_to(&self, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+        // In odd chunks, as a file copy would.
+        self.bytes.chunks(777).try_for_each(|c| out.write_all(c))
+    }
+}
+
+#[test]
+fn streamed_descriptors_write_the_same_file_and_are_checked() {
+    let example = ExampleMap::new(31);
+    let (in_memory, _) = example.to_bytes().unwrap();
+    let honest = StreamedBytes { bytes: example.descriptors.clone(), declared_crc: crc32fast::hash(&example.descriptors) };
+    let streamed = MapContents { descriptors: &[], descriptor_source: Some(&honest), ..example.contents() };
+    let mut bytes = Vec::new();
+    write_map(&mut bytes, &streamed).unwrap();
+    assert_eq!(bytes, in_memory);
+
+    let liar = StreamedBytes { declared_crc: honest.declared_crc ^ 1, ..honest };
+    let lying = MapContents { descriptors: &[], descriptor_source: Some(&liar), ..example.contents() };
+    assert!(matches!(write_map(&mut Vec::new(), &lying), Err(MapError::InvalidContents { .. })));
+    let both = MapContents { descriptor_source: Some(&liar), ..example.contents() };
+    assert!(matches!(write_map(&mut Vec::new(), &both), Err(MapError::InvalidContents { .. })));
+}
+
 #[test]
 fn truncation_at_every_length_is_refused_without_panic() {
     let bytes = example_bytes(3);
@@ -664,6 +701,7 @@ fn empty_map_and_other_descriptor_kinds_round_trip() {
         points: &[],
         observations: &[],
         descriptors: &[],
+        descriptor_source: None,
         global: None,
         pca: None,
         grid: &grid,

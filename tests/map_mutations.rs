@@ -715,6 +715,7 @@ fn every_single_bit_flip_is_detected_in_more_layouts_and_on_lund() {
             points: &[],
             observations: &[],
             descriptors: &[],
+            descriptor_source: None,
             global: None,
             pca: None,
             grid: &grid,

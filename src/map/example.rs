@@ -161,6 +161,7 @@ impl ExampleMap {
             points: &self.points,
             observations: &self.observations,
             descriptors: &self.descriptors,
+            descriptor_source: None,
             global: Some(&self.global),
             pca: Some((&self.pca_mean, &self.pca_components)),
             grid: &self.grid,

@@ -24,6 +24,6 @@ pub use error::MapError;
 pub use example::ExampleMap;
 pub use layout::{CameraRecord, DescriptorKind, ImageRecord, MapMeta, ObservationRecord, PointRecord, SectionKind};
 pub use reader::{Map, SectionReport};
-pub use writer::{MapContents, SectionSummary, WriteSummary, write_map};
+pub use writer::{MapContents, SectionSource, SectionSummary, WriteSummary, write_map};
 /// zerocopy's little-endian scalar types used by every record.
 pub use zerocopy::byteorder::little_endian::{F32, F64, U16, U32, U64};

@@ -20,6 +20,18 @@ use super::layout::{
 };
 use super::reader::header_crc;
 
+/// Section bytes produced on demand, for a section too large to hold in memory: the
+/// descriptors of a large map, spilled to a temporary file while it is packed. The writer
+/// needs the length and checksum before the bytes (the section table comes first).
+pub trait SectionSource: std::fmt::Debug {
+    /// Length in bytes.
+    fn len(&self) -> u64;
+    /// CRC-32 (IEEE) of the bytes, as the section table stores it.
+    fn crc32(&self) -> u32;
+    /// Writes exactly [`SectionSource::len`] bytes to `out`.
+    fn write_to(&self, out: &mut dyn Write) -> std::io::Result<()>;
+}
+
 /// Everything a map file holds, borrowed from the caller.
 #[derive(Clone, Copy, Debug)]
 pub struct MapContents<'a> {
@@ -40,6 +52,9 @@ pub struct MapContents<'a> {
     pub observations: &'a [ObservationRecord],
     /// DESCRIPTORS: `observations.len() * descriptor_dim` scalars of `descriptor_kind`.
     pub descriptors: &'a [u8],
+    /// DESCRIPTORS from a [`SectionSource`] instead of `descriptors` (which must then be
+    /// empty). The file is the same byte for byte.
+    pub descriptor_source: Option<&'a dyn SectionSource>,
     /// GLOBAL: `images.len() * global_dim` values; required when `global_dim > 0`.
     pub global: Option<&'a [F32]>,
     /// PCA: `(mean, components)`; required when `global_source_dim != global_dim`.
@@ -100,6 +115,38 @@ struct CountingWriter<W> {
     position: u64,
 }
 
+impl<W: Write> Write for CountingWriter<W> {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(bytes)?;
+        self.position += to_u64(n);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+/// Passes bytes on while counting them and computing their CRC-32.
+struct CheckingWriter<'w> {
+    inner: &'w mut dyn Write,
+    hasher: crc32fast::Hasher,
+    written: u64,
+}
+
+impl Write for CheckingWriter<'_> {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(bytes)?;
+        self.hasher.update(&bytes[..n]);
+        self.written += to_u64(n);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
 impl<W: Write> CountingWriter<W> {
     fn write_all(&mut self, bytes: &[u8]) -> Result<(), MapError> {
         self.inner.write_all(bytes).map_err(MapError::Write)?;
@@ -153,7 +200,11 @@ pub fn write_map<W: Write>(writer: W, contents: &MapContents<'_>) -> Result<Writ
     let descriptor_kind =
         meta.descriptor_kind().ok_or(MapError::InvalidContents { what: "unknown descriptor_kind" })?;
     let elem = descriptor_kind.element_size();
-    if !contents.descriptors.len().is_multiple_of(elem) {
+    if contents.descriptor_source.is_some() && !contents.descriptors.is_empty() {
+        return Err(MapError::InvalidContents { what: "descriptors given both as bytes and as a source" });
+    }
+    let descriptor_len = contents.descriptor_source.map_or(to_u64(contents.descriptors.len()), |s| s.len());
+    if !descriptor_len.is_multiple_of(to_u64(elem)) {
         return Err(MapError::InvalidContents { what: "descriptor bytes are not a whole number of scalars" });
     }
     let pca_joined_len = contents.pca.map(|(mean, components)| to_u64(mean.len()) + to_u64(components.len()));
@@ -167,7 +218,7 @@ pub fn write_map<W: Write>(writer: W, contents: &MapContents<'_>) -> Result<Writ
         images: to_u64(contents.images.len()),
         points: to_u64(contents.points.len()),
         observations: to_u64(contents.observations.len()),
-        descriptor_scalars: to_u64(contents.descriptors.len() / elem),
+        descriptor_scalars: descriptor_len / to_u64(elem),
         global: contents.global.map(|g| to_u64(g.len())),
         pca: pca_joined_len,
         grid: to_u64(contents.grid.len()),
@@ -212,6 +263,9 @@ pub fn write_map<W: Write>(writer: W, contents: &MapContents<'_>) -> Result<Writ
     // PCA is one section (mean then components) but two slices; it is the only one.
     let pca_parts: Option<[&[u8]; 2]> = contents.pca.map(|(mean, components)| [mean.as_bytes(), components.as_bytes()]);
     let pca_index = pca_parts.map(|_| planned.len());
+    // DESCRIPTORS is the seventh section; its bytes may come from a source.
+    let descriptor_index = 6;
+    let source = contents.descriptor_source;
     if pca_parts.is_some() {
         planned.push(Planned { kind: SectionKind::PCA, elem_size: 4, bytes: &[] });
     }
@@ -233,7 +287,9 @@ pub fn write_map<W: Write>(writer: W, contents: &MapContents<'_>) -> Result<Writ
     let mut position = to_u64(table_end);
     let mut file_len = position;
     for (i, section) in planned.iter().enumerate() {
-        let (length, crc) = if Some(i) == pca_index {
+        let (length, crc) = if let (true, Some(source)) = (i == descriptor_index, source) {
+            (source.len(), source.crc32())
+        } else if Some(i) == pca_index {
             let parts = pca_parts.unwrap_or([&[], &[]]);
             let mut hasher = crc32fast::Hasher::new();
             parts.iter().for_each(|p| hasher.update(p));
@@ -272,7 +328,15 @@ pub fn write_map<W: Write>(writer: W, contents: &MapContents<'_>) -> Result<Writ
     let mut sections = Vec::with_capacity(entries.len());
     for (i, (section, entry)) in planned.iter().zip(&entries).enumerate() {
         out.pad_to(entry.offset.get())?;
-        if Some(i) == pca_index {
+        if let (true, Some(source)) = (i == descriptor_index, source) {
+            // The table already holds the declared length and CRC: check the bytes match.
+            let mut check = CheckingWriter { inner: &mut out, hasher: crc32fast::Hasher::new(), written: 0 };
+            source.write_to(&mut check).map_err(MapError::Write)?;
+            let (written, crc) = (check.written, check.hasher.finalize());
+            if written != entry.length.get() || crc != entry.crc32.get() {
+                return Err(MapError::InvalidContents { what: "a section source wrote other bytes than it declared" });
+            }
+        } else if Some(i) == pca_index {
             for part in pca_parts.unwrap_or([&[], &[]]) {
                 out.write_all(part)?;
             }

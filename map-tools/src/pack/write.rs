@@ -1,17 +1,20 @@
-//! Serialises a [`PackedMap`] through `semloc::map`'s writer.
+//! Serialises a [`PackedMap`] through `semloc::map`'s writer. Spilled descriptors
+//! ([`super::descriptors::SpilledDescriptors`]) are streamed into the file by the writer
+//! itself (a [`SectionSource`]); the bytes are the same as from memory (tested).
 
 use std::io::Write;
 
 use anyhow::{Context, Result};
 use glam::Vec3;
-use semloc::map::layout::{CameraRecord, ImageRecord, MapMeta, ObservationRecord, PointRecord};
-use semloc::map::{MapContents, WriteSummary, write_map};
+use semloc::map::layout::{CameraRecord, HEADER_SIZE, ImageRecord, MapMeta, ObservationRecord, PointRecord, SECTION_ENTRY_SIZE};
 use semloc::map::{F32, F64, U32};
+use semloc::map::{MapContents, SectionSource, WriteSummary, write_map};
 
+use super::descriptors::DescriptorBytes;
 use super::{PackedMap, StoredDescriptors};
 
 /// Writes `map` (with `provenance` JSON) to `out`. The output depends only on the inputs:
-/// the same map gives the same bytes.
+/// the same map gives the same bytes, whether its descriptors are in memory or spilled.
 pub fn write_packed<W: Write>(map: &PackedMap, provenance: &str, out: W) -> Result<WriteSummary> {
     let cameras: Vec<CameraRecord> = map.cameras.iter().map(CameraRecord::new).collect();
     let mut names = Vec::new();
@@ -66,7 +69,11 @@ pub fn write_packed<W: Write>(map: &PackedMap, provenance: &str, out: W) -> Resu
         names: &names,
         points: &points,
         observations: &observations,
-        descriptors: &map.descriptors,
+        descriptors: map.descriptors.in_memory().unwrap_or(&[]),
+        descriptor_source: match &map.descriptors {
+            DescriptorBytes::InMemory(_) => None,
+            DescriptorBytes::Spilled(spilled) => Some(spilled as &dyn SectionSource),
+        },
         global: global.as_deref(),
         pca: pca.as_ref().map(|(m, c)| (m.as_slice(), c.as_slice())),
         grid: &grid,
@@ -74,4 +81,22 @@ pub fn write_packed<W: Write>(map: &PackedMap, provenance: &str, out: W) -> Resu
         extra_sections: &[],
     };
     Ok(write_map(out, &contents)?)
+}
+
+/// The file length [`write_packed`] will write, to within the section padding (for a
+/// progress bar).
+pub fn approximate_file_len(map: &PackedMap, provenance: &str) -> u64 {
+    let global = map.global.as_ref().map_or(0, |g| g.data.len() + g.pca.as_ref().map_or(0, |p| p.mean.len() + p.components.len()));
+    let names: usize = map.images.iter().map(|i| i.name.len()).sum();
+    let records = map.cameras.len() * size_of::<CameraRecord>()
+        + map.images.len() * size_of::<ImageRecord>()
+        + map.points.len() * size_of::<PointRecord>()
+        + map.observations.len() * size_of::<ObservationRecord>()
+        + (global + map.grid_cells.len()) * 4
+        + names
+        + provenance.len()
+        + size_of::<MapMeta>()
+        + HEADER_SIZE
+        + 12 * (SECTION_ENTRY_SIZE + 64);
+    records as u64 + map.descriptors.len()
 }
