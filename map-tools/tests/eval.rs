@@ -1,6 +1,8 @@
 //! `map-tools eval` end to end: the built binary on hand-made ground truth, poses and
 //! conditions files, and on the real lund files when they are present.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -29,13 +31,8 @@ fn write(dir: &Path, name: &str, text: &str) -> String {
     path.to_str().unwrap().to_owned()
 }
 
-/// The lund folder: `$SEMLOC_SHARED/data/lund`, else `../../shared/data/lund` from this crate.
 fn lund_dir() -> Option<PathBuf> {
-    let dir = match std::env::var_os("SEMLOC_SHARED") {
-        Some(shared) => PathBuf::from(shared).join("data/lund"),
-        None => PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/lund")),
-    };
-    dir.join("gt_poses.txt").is_file().then_some(dir)
+    common::lund(&["gt_poses.txt"])
 }
 
 /// Six ground-truth queries with identity rotation (the centre of

@@ -1,6 +1,8 @@
 //! COLMAP model and database importers on the real lund data (skipped when absent), on a
 //! classic-schema database written by COLMAP 3.8, and on corrupted copies.
 
+mod common;
+
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -12,19 +14,7 @@ use map_tools::model::{DescriptorData, Reconstruction};
 use semloc::geometry::CameraModelId;
 
 fn lund() -> Option<PathBuf> {
-    let shared = std::env::var_os("SEMLOC_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared")));
-    let dir = shared.join("data/lund");
-    if dir.join("sfm_db/images.bin").is_file() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipping: lund dataset not found at {} (set SEMLOC_SHARED)",
-            dir.display()
-        );
-        None
-    }
+    common::lund(&["sfm_db/images.bin"])
 }
 
 fn fixture(name: &str) -> PathBuf {

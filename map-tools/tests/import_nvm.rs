@@ -3,6 +3,8 @@
 //! `lund/database.db`, it must give back sfm_db's images, camera, points and tracks, as far
 //! as NVM can hold them. Skipped when the data is absent.
 
+mod common;
+
 use std::collections::{HashMap, HashSet};
 use std::path::PathBuf;
 
@@ -14,19 +16,7 @@ use map_tools::model::{Reconstruction, TrackElement};
 use semloc::geometry::CameraModelId;
 
 fn lund() -> Option<PathBuf> {
-    let shared = std::env::var_os("SEMLOC_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared")));
-    let dir = shared.join("data/lund");
-    if dir.join("sfm_db.nvm").is_file() && dir.join("sfm_db/images.bin").is_file() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipping: lund dataset with sfm_db.nvm not found at {} (set SEMLOC_SHARED)",
-            dir.display()
-        );
-        None
-    }
+    common::lund(&["sfm_db.nvm", "sfm_db/images.bin"])
 }
 
 /// COLMAP's export prints measurements with 6 significant digits: half a unit of the last.

@@ -2,20 +2,13 @@
 //! labels): pack, localize in plain mode from its retrieval pairs, and evaluate against
 //! the ground truth and pycolmap's reference result.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
 use std::process::Command;
 
 fn lund() -> Option<PathBuf> {
-    let shared = std::env::var_os("SEMLOC_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared"));
-    let dir = shared.join("data/lund");
-    if dir.join("sfm_db").exists() {
-        Some(dir)
-    } else {
-        eprintln!("skipping: the lund dataset is not at {} (set SEMLOC_SHARED)", dir.display());
-        None
-    }
+    common::lund(&["sfm_db"])
 }
 
 fn map_tools(args: &[&str]) -> std::process::Output {

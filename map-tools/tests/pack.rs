@@ -2,7 +2,9 @@
 //! importers read (positions within float32-offset precision), from the binary and the
 //! text model; and the CLI's counts agree with COLMAP's.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
 use std::process::Command;
 
 use map_tools::import::colmap_db::{ColmapDatabase, FeatureSource};
@@ -12,14 +14,7 @@ use map_tools::pack::{PackOptions, PackSources, compile, write::write_packed};
 use semloc::map::Map;
 
 fn lund() -> Option<PathBuf> {
-    let shared = std::env::var_os("SEMLOC_SHARED").map(PathBuf::from).unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared"));
-    let dir = shared.join("data/lund");
-    if dir.join("sfm_db").exists() {
-        Some(dir)
-    } else {
-        eprintln!("skipping: the lund dataset is not at {} (set SEMLOC_SHARED)", dir.display());
-        None
-    }
+    common::lund(&["sfm_db"])
 }
 
 #[test]

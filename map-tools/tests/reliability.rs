@@ -3,6 +3,8 @@
 //! folder), a reader that keeps the old map mapped while it is replaced, and determinism
 //! of the output. See docs/RELIABILITY.md.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -10,19 +12,7 @@ use std::time::{Duration, Instant};
 use semloc::map::{ExampleMap, Map, SectionKind};
 
 fn lund() -> Option<PathBuf> {
-    let shared = std::env::var_os("SEMLOC_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared"));
-    let dir = shared.join("data/lund");
-    if dir.join("sfm_db").is_dir() && dir.join("database.db").is_file() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "skipping: the lund dataset is not at {} (set SEMLOC_SHARED)",
-            dir.display()
-        );
-        None
-    }
+    common::lund(&["sfm_db", "database.db"])
 }
 
 const BIN: &str = env!("CARGO_BIN_EXE_map-tools");
