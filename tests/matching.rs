@@ -227,6 +227,61 @@ fn large_image_crosses_tiles() {
     );
 }
 
+/// The register tiles of the SIMD kernels: runs of 1 to 4 query groups (16 or 8 lanes
+/// each, the last partly padding) against db blocks of 6, 8, 12 or 16 rows with every tail
+/// length, and db counts around the 256-row tile boundary. Every kernel must equal the
+/// scalar path exactly.
+#[test]
+fn tile_edge_sizes_agree() {
+    let mut rng = SplitMix64::new(23);
+    let dim = 32; // small rows keep the sweep fast; the tiling does not depend on dim
+    // 1..=4 full or partial query groups of 16 (VNNI) / 8 (AVX2) lanes, and 5 groups (a
+    // run of 4 then a run of 1).
+    let query_counts = [1, 7, 15, 16, 17, 31, 33, 40, 47, 48, 49, 63, 64, 65, 79, 80];
+    for kind in [DescriptorKind::U8, DescriptorKind::I8] {
+        for &n_query in &query_counts {
+            // Every tail length of every block width (up to 16), within one tile.
+            for n_db in 2..=34 {
+                let (query, db) = random_set(&mut rng, kind, dim, n_query, n_db);
+                let context = format!("{kind:?} nq {n_query} ndb {n_db}");
+                assert_all_kernels_agree(kind, dim, &query, n_query, &db, n_db, 0.9, &context);
+            }
+        }
+        // Around the tile boundary: a tile that ends on a block, one that does not, and a
+        // last tile of one row (no second neighbour inside it, but across tiles).
+        for n_db in [250, 255, 256, 257, 262, 263, 511, 512, 513] {
+            let n_query = 37;
+            let (query, db) = random_set(&mut rng, kind, dim, n_query, n_db);
+            let context = format!("{kind:?} nq {n_query} ndb {n_db}");
+            let got = assert_all_kernels_agree(kind, dim, &query, n_query, &db, n_db, 0.9, &context);
+            assert_eq!(got, brute_force(kind, dim, &query, n_query, &db, n_db, 0.9), "{context}");
+        }
+    }
+}
+
+/// The prefetch hint of `match_image_prefetching` never changes a result, whatever slice
+/// it is given.
+#[test]
+fn prefetch_hint_does_not_change_results() {
+    let mut rng = SplitMix64::new(29);
+    let (query, db) = random_set(&mut rng, DescriptorKind::U8, 128, 50, 300);
+    let (_, other) = random_set(&mut rng, DescriptorKind::U8, 128, 1, 700);
+    for kernel in Kernel::available() {
+        let mut prepared = PreparedQuery::new(64, 128, DescriptorKind::U8, kernel);
+        prepared.set(&query, 50).unwrap();
+        let mut scratch = MatchScratch::for_query(&prepared);
+        let mut plain = vec![RatioMatch::default(); 50];
+        let n = scratch.match_image(&prepared, &db, 300, 0.9, &mut plain).unwrap();
+        for hint in [&other[..], &other[..5], &[][..], &db[..]] {
+            let mut hinted = vec![RatioMatch::default(); 50];
+            let m = scratch
+                .match_image_prefetching(&prepared, &db, 300, 0.9, &mut hinted, hint)
+                .unwrap();
+            assert_eq!((n, &plain), (m, &hinted), "{kernel:?}");
+        }
+    }
+}
+
 #[test]
 fn adversarial_inputs_agree() {
     let dim = 128;

@@ -439,6 +439,21 @@ impl MatchScratch {
         ratio: f32,
         out: &mut [RatioMatch],
     ) -> Result<MatchSummary, MatchError> {
+        self.match_image_prefetching(query, db, count, ratio, out, &[])
+    }
+
+    /// [`MatchScratch::match_image`], pulling the start of `next_db` (the descriptors the
+    /// caller will match next, any slice) into the cache during the last tile, so that the
+    /// next call does not start on cold memory. The hint never changes a result.
+    pub fn match_image_prefetching(
+        &mut self,
+        query: &PreparedQuery,
+        db: &[u8],
+        count: usize,
+        ratio: f32,
+        out: &mut [RatioMatch],
+        next_db: &[u8],
+    ) -> Result<MatchSummary, MatchError> {
         if query.dim != self.dim {
             return Err(MatchError::DimensionMismatch {
                 expected: query.dim,
@@ -466,7 +481,7 @@ impl MatchScratch {
         if self.kind.is_integer() {
             self.best1[..padded].fill(i32::MIN);
             self.best2[..padded].fill(i32::MIN);
-            self.match_integer(query, db, count);
+            self.match_integer(query, db, count, next_db);
         } else {
             self.best1_f32[..padded].fill(f32::INFINITY);
             self.best2_f32[..padded].fill(f32::INFINITY);
@@ -475,7 +490,7 @@ impl MatchScratch {
         Ok(self.collect(query, ratio, out))
     }
 
-    fn match_integer(&mut self, query: &PreparedQuery, db: &[u8], count: usize) {
+    fn match_integer(&mut self, query: &PreparedQuery, db: &[u8], count: usize, next_db: &[u8]) {
         let dim = self.dim;
         let signed = self.kind == DescriptorKind::I8;
         if self.kernel == Kernel::Scalar {
@@ -493,17 +508,24 @@ impl MatchScratch {
             return;
         }
         let pairs = dim.div_ceil(2);
-        for (tile_index, rows) in db.chunks(TILE * dim).enumerate() {
+        // U8: a.b = acc + 128 sum(b); I8: a.b = acc - 128 sum(b); AVX2: a.b = acc.
+        let sum_factor = match self.kernel {
+            Kernel::Avx512Vnni if signed => 256,
+            Kernel::Avx512Vnni => -256,
+            _ => 0,
+        };
+        let tile_bytes = TILE * dim;
+        let tiles = db.len().div_ceil(tile_bytes.max(1));
+        for (tile_index, rows) in db.chunks(tile_bytes).enumerate() {
             let tile_count = rows.len() / dim;
-            for (correction, row) in self.corrections.iter_mut().zip(rows.chunks_exact(dim)) {
-                let (norm, sum) = norm_and_sum(row, signed);
-                *correction = match self.kernel {
-                    // U8: a.b = acc + 128 sum(b); I8: a.b = acc - 128 sum(b).
-                    Kernel::Avx512Vnni if signed => norm + 256 * sum,
-                    Kernel::Avx512Vnni => norm - 256 * sum,
-                    _ => norm,
-                };
-            }
+            simd::row_corrections(
+                self.kernel,
+                rows,
+                dim,
+                signed,
+                sum_factor,
+                &mut self.corrections[..tile_count],
+            );
             if self.kernel == Kernel::Avx2 {
                 for (wide, row) in self
                     .tile_wide
@@ -519,6 +541,12 @@ impl MatchScratch {
                     }
                 }
             }
+            // While this tile runs, pull the next one (or the next image's first) into L2.
+            let prefetch = if tile_index + 1 < tiles {
+                db.get((tile_index + 1) * tile_bytes..).unwrap_or(&[])
+            } else {
+                next_db
+            };
             let tile = IntTile {
                 raw_rows: rows,
                 i16_rows: &self.tile_wide,
@@ -526,6 +554,7 @@ impl MatchScratch {
                 corrections: &self.corrections,
                 first_index: (tile_index * TILE) as u32,
                 db_signed: signed,
+                prefetch: &prefetch[..prefetch.len().min(tile_bytes)],
             };
             let mut best = BestInt {
                 best1: &mut self.best1,
@@ -697,17 +726,6 @@ fn check_len(
         });
     }
     Ok(())
-}
-
-fn norm_and_sum(row: &[u8], signed: bool) -> (i32, i32) {
-    row.iter().fold((0, 0), |(norm, sum), &b| {
-        let v = if signed {
-            i32::from(b as i8)
-        } else {
-            i32::from(b)
-        };
-        (norm + v * v, sum + v)
-    })
 }
 
 /// IEEE binary16 bits to f32 (exact: every half is an f32).

@@ -153,6 +153,52 @@ pub(crate) struct IntTile<'a> {
     pub first_index: u32,
     /// I8 descriptors: the db side is signed (operands of `vpdpbusd` swap).
     pub db_signed: bool,
+    /// Bytes the kernel pulls into the L2 cache while it works on this tile (the next tile
+    /// or the next image's first one), so that the next tile's first pass does not wait on
+    /// memory. A hint only: any slice, possibly empty; never changes a result.
+    pub prefetch: &'a [u8],
+}
+
+/// The per-row correction `c_j = |b_j|^2 + sum_factor * sum(b_j)` of `out.len()` integer db
+/// rows of `dim` elements (`rows` row-major, signed bytes if `signed`), exactly in i32.
+///
+/// `sum_factor` is `-256` (U8, VNNI), `256` (I8, VNNI) or `0` (AVX2, scalar), see
+/// `matching::MatchScratch`. Every kernel gives the same values (exact integers).
+///
+/// Panics (programmer error) if `rows` is shorter than `out.len() * dim` or `dim > 8192`.
+pub(crate) fn row_corrections(
+    kernel: Kernel,
+    rows: &[u8],
+    dim: usize,
+    signed: bool,
+    sum_factor: i32,
+    out: &mut [i32],
+) {
+    assert!(rows.len() >= out.len() * dim);
+    assert!(dim <= 8192, "i32 sums need dim <= 8192");
+    match kernel.resolve() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the resolved kernel is supported by this CPU (AVX-512 F/BW/VL); `rows`
+        // holds `out.len()` rows of `dim` bytes (asserted above).
+        Kernel::Avx512Vnni => unsafe { x86::avx512_row_corrections(rows, dim, signed, sum_factor, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX2 is supported (resolved); lengths asserted above.
+        Kernel::Avx2 => unsafe { x86::avx2_row_corrections(rows, dim, signed, sum_factor, out) },
+        _ => {
+            for (c, row) in out.iter_mut().zip(rows.chunks_exact(dim.max(1))) {
+                *c = scalar_correction(&row[..dim], signed, sum_factor);
+            }
+        }
+    }
+}
+
+/// The scalar reference of [`row_corrections`] for one row.
+pub(crate) fn scalar_correction(row: &[u8], signed: bool, sum_factor: i32) -> i32 {
+    let (norm, sum) = row.iter().fold((0i32, 0i32), |(norm, sum), &b| {
+        let v = if signed { i32::from(b as i8) } else { i32::from(b) };
+        (norm + v * v, sum + v)
+    });
+    norm + sum_factor * sum
 }
 
 /// Updates `best` (lanes `0..groups * lanes`) with one integer db tile.
@@ -387,10 +433,9 @@ mod x86 {
     use std::arch::asm;
     use std::arch::x86_64::*;
 
-    /// Query groups processed together (register blocking over the query side).
+    /// Query groups processed together (register blocking over the query side); the db
+    /// rows per block depend on the run (see [`vnni_tile`]).
     const QUERY_GROUPS: usize = 4;
-    /// Db descriptors processed together (register blocking over the db side).
-    const DB_BLOCK_VNNI: usize = 6;
     const QUERY_GROUPS_AVX2: usize = 2;
     const DB_BLOCK_AVX2: usize = 4;
     const DB_BLOCK_F32: usize = 6;
@@ -411,69 +456,88 @@ mod x86 {
         tile: &IntTile<'_>,
         best: &mut BestInt<'_>,
     ) {
+        // Runs of 4 query groups x 6 db rows (24 accumulators); a shorter last run trades
+        // query groups for db rows so that about 24 accumulators stay in flight.
         let mut group = 0;
+        let mut first_run = true;
         while group < groups {
             let run = (groups - group).min(QUERY_GROUPS);
+            let prefetch = if first_run { tile.prefetch } else { &[] };
+            first_run = false;
             // SAFETY: groups `group..group + run` are within `groups` (caller's bounds).
             unsafe {
                 match (run, tile.db_signed) {
-                    (4, false) => vnni_groups::<4, false>(query, group, chunks, dim, tile, best),
-                    (4, true) => vnni_groups::<4, true>(query, group, chunks, dim, tile, best),
-                    (_, false) => {
-                        for g in group..group + run {
-                            vnni_groups::<1, false>(query, g, chunks, dim, tile, best);
-                        }
-                    }
-                    (_, true) => {
-                        for g in group..group + run {
-                            vnni_groups::<1, true>(query, g, chunks, dim, tile, best);
-                        }
-                    }
+                    (4, false) => vnni_groups::<4, 6, false>(query, group, chunks, dim, tile, best, prefetch),
+                    (4, true) => vnni_groups::<4, 6, true>(query, group, chunks, dim, tile, best, prefetch),
+                    (3, false) => vnni_groups::<3, 8, false>(query, group, chunks, dim, tile, best, prefetch),
+                    (3, true) => vnni_groups::<3, 8, true>(query, group, chunks, dim, tile, best, prefetch),
+                    (2, false) => vnni_groups::<2, 12, false>(query, group, chunks, dim, tile, best, prefetch),
+                    (2, true) => vnni_groups::<2, 12, true>(query, group, chunks, dim, tile, best, prefetch),
+                    (_, false) => vnni_groups::<1, 16, false>(query, group, chunks, dim, tile, best, prefetch),
+                    (_, true) => vnni_groups::<1, 16, true>(query, group, chunks, dim, tile, best, prefetch),
                 }
             }
             group += run;
         }
     }
 
-    /// `Q` query groups starting at `group` against the whole tile.
+    /// Pulls `lines` cache lines of `bytes`, starting at line `from`, into L2 (clamped to
+    /// the slice). A hint: no memory is read architecturally.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn prefetch_lines(bytes: &[u8], from: usize, lines: usize) {
+        let start = from.saturating_mul(64).min(bytes.len());
+        let end = from.saturating_add(lines).saturating_mul(64).min(bytes.len());
+        let mut at = start;
+        while at < end {
+            // `at < bytes.len()`: the address lies inside the slice (prefetches never fault
+            // anyway).
+            _mm_prefetch::<_MM_HINT_T1>(bytes[at..].as_ptr().cast());
+            at += 64;
+        }
+    }
+
+    /// `Q` query groups starting at `group` against the whole tile, `D` db rows per block;
+    /// the last `tile.count % D` rows run as one narrower block.
     ///
     /// # Safety
     /// As [`vnni_tile`], with `group + Q <= groups`.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-    unsafe fn vnni_groups<const Q: usize, const SIGNED_DB: bool>(
+    unsafe fn vnni_groups<const Q: usize, const D: usize, const SIGNED_DB: bool>(
         query: &[u8],
         group: usize,
         chunks: usize,
         dim: usize,
         tile: &IntTile<'_>,
         best: &mut BestInt<'_>,
+        prefetch: &[u8],
     ) {
         let query_base: [*const u8; Q] =
             std::array::from_fn(|g| query[(group + g) * chunks * 64..].as_ptr());
+        let blocks = tile.count / D;
+        let lines_per_block = prefetch.len().div_ceil(64).div_ceil(blocks.max(1));
         let mut j = 0;
-        while j + DB_BLOCK_VNNI <= tile.count {
-            // SAFETY: rows `j..j + DB_BLOCK_VNNI` are within `tile.count`; query groups in bounds.
-            unsafe {
-                vnni_block::<Q, DB_BLOCK_VNNI, SIGNED_DB>(
-                    &query_base,
-                    group,
-                    chunks,
-                    dim,
-                    j,
-                    tile,
-                    best,
-                )
-            };
-            j += DB_BLOCK_VNNI;
+        for block in 0..blocks {
+            prefetch_lines(prefetch, block * lines_per_block, lines_per_block);
+            // SAFETY: rows `j..j + D` are within `tile.count`; query groups in bounds.
+            unsafe { vnni_block::<Q, D, SIGNED_DB>(&query_base, group, chunks, dim, j, tile, best) };
+            j += D;
         }
-        while j < tile.count {
-            // SAFETY: row `j` is within `tile.count`.
-            unsafe {
-                vnni_block::<Q, 1, SIGNED_DB>(&query_base, group, chunks, dim, j, tile, best)
-            };
-            j += 1;
+        if blocks == 0 {
+            prefetch_lines(prefetch, 0, prefetch.len().div_ceil(64));
         }
+        macro_rules! tail {
+            ($($r:literal)*) => {
+                match tile.count - j {
+                    0 => {}
+                    // SAFETY: rows `j..j + r` are exactly the tile's last rows.
+                    $($r => unsafe { vnni_block::<Q, $r, SIGNED_DB>(&query_base, group, chunks, dim, j, tile, best) },)*
+                    _ => unreachable!("the tail is shorter than D <= 16"),
+                }
+            };
+        }
+        tail!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
     }
 
     /// `Q` query groups x `D` db rows starting at `j`: dot products, then best-two update.
@@ -540,6 +604,75 @@ mod x86 {
                 _mm512_storeu_si512(best.best2.as_mut_ptr().add(lane0).cast(), b2);
                 _mm512_storeu_si512(best.index1.as_mut_ptr().add(lane0).cast(), i1);
             }
+        }
+    }
+
+    /// # Safety
+    /// AVX-512 F/BW/VL present; `rows.len() >= out.len() * dim`, `dim <= 8192`.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    pub(super) unsafe fn avx512_row_corrections(
+        rows: &[u8],
+        dim: usize,
+        signed: bool,
+        sum_factor: i32,
+        out: &mut [i32],
+    ) {
+        let ones = _mm512_set1_epi16(1);
+        for (i, c) in out.iter_mut().enumerate() {
+            let row = &rows[i * dim..(i + 1) * dim];
+            let mut norm = _mm512_setzero_si512();
+            let mut sum = _mm512_setzero_si512();
+            let mut at = 0;
+            while at < dim {
+                let n = (dim - at).min(32);
+                let mask: __mmask32 = if n == 32 { u32::MAX } else { (1u32 << n) - 1 };
+                // SAFETY: only the `n` unmasked bytes `at..at + n <= dim` of the row are read;
+                // masked-off bytes do not fault.
+                let bytes = unsafe { _mm256_maskz_loadu_epi8(mask, row[at..].as_ptr().cast()) };
+                let wide = if signed { _mm512_cvtepi8_epi16(bytes) } else { _mm512_cvtepu8_epi16(bytes) };
+                // Pairs of squares <= 2 * 255^2 and sums fit i32 for dim <= 8192.
+                norm = _mm512_add_epi32(norm, _mm512_madd_epi16(wide, wide));
+                sum = _mm512_add_epi32(sum, _mm512_madd_epi16(wide, ones));
+                at += 32;
+            }
+            *c = _mm512_reduce_add_epi32(norm) + sum_factor * _mm512_reduce_add_epi32(sum);
+        }
+    }
+
+    /// # Safety
+    /// AVX2 present; `rows.len() >= out.len() * dim`, `dim <= 8192`.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn avx2_row_corrections(
+        rows: &[u8],
+        dim: usize,
+        signed: bool,
+        sum_factor: i32,
+        out: &mut [i32],
+    ) {
+        let ones = _mm256_set1_epi16(1);
+        let full = dim / 16 * 16;
+        for (i, c) in out.iter_mut().enumerate() {
+            let row = &rows[i * dim..(i + 1) * dim];
+            let mut norm = _mm256_setzero_si256();
+            let mut sum = _mm256_setzero_si256();
+            let mut at = 0;
+            while at < full {
+                // SAFETY: `at + 16 <= full <= dim`: 16 bytes inside the row.
+                let bytes = unsafe { _mm_loadu_si128(row[at..].as_ptr().cast()) };
+                let wide = if signed { _mm256_cvtepi8_epi16(bytes) } else { _mm256_cvtepu8_epi16(bytes) };
+                norm = _mm256_add_epi32(norm, _mm256_madd_epi16(wide, wide));
+                sum = _mm256_add_epi32(sum, _mm256_madd_epi16(wide, ones));
+                at += 16;
+            }
+            let mut lanes = [0i32; 8];
+            let mut sums = [0i32; 8];
+            // SAFETY: 8 i32 stores into 8-element arrays.
+            unsafe {
+                _mm256_storeu_si256(lanes.as_mut_ptr().cast(), norm);
+                _mm256_storeu_si256(sums.as_mut_ptr().cast(), sum);
+            }
+            let tail = super::scalar_correction(&row[full..], signed, sum_factor);
+            *c = lanes.iter().sum::<i32>() + sum_factor * sums.iter().sum::<i32>() + tail;
         }
     }
 
@@ -1036,5 +1169,40 @@ mod x86 {
             );
         }
         iterations.max(1) * 10 * 8
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn row_corrections_equal_scalar_on_every_kernel() {
+        let mut rng = crate::rng::SplitMix64::new(3);
+        for dim in [1usize, 4, 15, 16, 17, 31, 32, 33, 64, 127, 128, 130] {
+            let rows: Vec<u8> = (0..9 * dim).map(|_| rng.below(256) as u8).collect();
+            for signed in [false, true] {
+                for factor in [-256, 0, 256] {
+                    let expected: Vec<i32> = rows
+                        .chunks_exact(dim)
+                        .map(|r| scalar_correction(r, signed, factor))
+                        .collect();
+                    for kernel in Kernel::available() {
+                        let mut got = vec![0; 9];
+                        row_corrections(kernel, &rows, dim, signed, factor, &mut got);
+                        assert_eq!(got, expected, "{kernel:?} dim {dim} signed {signed}");
+                    }
+                }
+            }
+        }
+        // The extremes: all 255 (U8) and all -128 (I8).
+        let rows = vec![255u8; 128];
+        let mut got = [0];
+        for kernel in Kernel::available() {
+            row_corrections(kernel, &rows, 128, false, -256, &mut got);
+            assert_eq!(got[0], 128 * 255 * 255 - 256 * 128 * 255);
+            row_corrections(kernel, &[0x80; 128], 128, true, 256, &mut got);
+            assert_eq!(got[0], 128 * 128 * 128 - 256 * 128 * 128);
+        }
     }
 }
