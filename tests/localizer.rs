@@ -132,3 +132,44 @@ fn retrieval_mode_returns_the_top_database_pose() {
         assert_eq!(r.pose, Some(expected));
     }
 }
+
+/// The per-query work budgets: a matching budget that covers only part of the candidates
+/// matches the top ones in rank order and marks the result degraded; a small RANSAC
+/// iteration budget caps every candidate's iterations. Both give bit-identical results at
+/// 1 and 2 threads, and the defaults do not touch the tiny world's k = 30 queries.
+#[test]
+fn work_budgets_are_deterministic_and_cut_by_rank() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let q = &tiny.queries[0];
+    let features = q.keypoints.len() as u64;
+    let mut base = Localizer::new(&map, config(2, Mode::Semantic)).unwrap();
+    let full = base.localize(&common::query(q)).unwrap();
+    assert!(!full.degraded, "the default budgets leave k = 30 alone");
+    // Budget for exactly the first three candidates' pairs.
+    let images = map.images();
+    let pairs: u64 = full.candidates.iter().take(3).map(|c| features * u64::from(images[c.image as usize].obs_count.get())).sum();
+    let mut results = Vec::new();
+    for threads in [1, 2] {
+        let mut c = config(threads, Mode::Semantic);
+        c.matching_budget_pairs = pairs;
+        c.candidate_ransac_budget = 30; // 10 iterations per matched candidate
+        let mut localizer = Localizer::new(&map, c).unwrap();
+        let r = localizer.localize(&common::query(q)).unwrap();
+        assert!(r.degraded, "skipped candidates mark the result degraded");
+        assert_eq!(r.candidates.len(), 30, "every candidate is still reported");
+        assert!(r.candidates[3..].iter().all(|c| c.matches == 0 && c.temporary_pose.is_none()));
+        assert!(r.candidates[..3].iter().zip(&full.candidates).all(|(a, b)| a.matches == b.matches), "matched candidates are unchanged");
+        results.push(r);
+    }
+    let key = |l: &semloc::pipeline::Localization| {
+        (l.pose.map(|p| p.to_wxyz_t().map(f64::to_bits)), l.inliers, l.candidates.iter().map(|c| (c.matches, c.inliers, c.semantic_score)).collect::<Vec<_>>())
+    };
+    assert_eq!(key(&results[0]), key(&results[1]), "1 vs 2 threads under budgets");
+    // A zero matching budget still matches the top-ranked candidate.
+    let mut c = config(1, Mode::Semantic);
+    c.matching_budget_pairs = 0;
+    let r = Localizer::new(&map, c).unwrap().localize(&common::query(q)).unwrap();
+    assert_eq!(r.candidates[0].matches, full.candidates[0].matches);
+    assert!(r.candidates[1..].iter().all(|c| c.matches == 0));
+}

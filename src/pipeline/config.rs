@@ -117,6 +117,22 @@ pub struct LocalizerConfig {
     pub deadline: Option<Duration>,
     /// Seed of every random stream (per candidate and final, derived deterministically).
     pub seed: u64,
+    /// Per-query budget of the candidates' temporary-pose RANSACs, in iterations in total:
+    /// each matched candidate may run at most `candidate_ransac_budget / candidates`
+    /// iterations (and never more than `candidate_ransac.max_iterations`). Bounds the worst
+    /// case (every match an outlier, every RANSAC at its cap) by the same amount at any k,
+    /// deterministically: the split depends on k and the budget only, never on time or the
+    /// thread count. Default 15,000 = 30 x 500: queries at the default k = 30 are not
+    /// affected.
+    pub candidate_ransac_budget: u32,
+    /// Per-query budget of the matching stage, in descriptor pairs compared (query features
+    /// x db descriptors, summed over the candidates): candidates are matched in rank order
+    /// while the budget lasts, the first always; the rest are skipped (their result is
+    /// empty and the localization is marked degraded). Deterministic like
+    /// `candidate_ransac_budget`. Default 2^26 (~67 M pairs, 2,048 features against 30
+    /// images of ~1,100 descriptors), above every query of the generated city world at
+    /// k = 30; it cuts the adversarial k = 64 worst case to about the cost of k = 30.
+    pub matching_budget_pairs: u64,
 }
 
 impl Default for LocalizerConfig {
@@ -141,6 +157,8 @@ impl Default for LocalizerConfig {
             zero_score_weight: 0.0,
             deadline: None,
             seed: 0x5E31_0C,
+            candidate_ransac_budget: 15_000,
+            matching_budget_pairs: 1 << 26,
         }
     }
 }

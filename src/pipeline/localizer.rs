@@ -1,10 +1,10 @@
 //! The localizer: one query in, one pose out, with every buffer allocated up front.
 
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::{DVec2, DVec3};
-use rayon::prelude::*;
 
 use crate::geometry::refine::{RefineOptions, refine_pose_on};
 use crate::geometry::{Camera, CauchyLoss, Pose};
@@ -61,8 +61,16 @@ struct Slot {
     /// Temporary pose in the local frame.
     pose_local: Option<Pose>,
     micros: [u64; 3],
-    /// Not processed: the deadline had passed.
+    /// Not processed: the deadline had passed, or the query's matching budget was spent on
+    /// higher-ranked candidates.
     skipped: bool,
+    /// Db descriptors of the candidate image (its observations).
+    observations: u32,
+    /// Iteration cap of this candidate's RANSAC: the configured one, or less under the
+    /// query's iteration budget (see [`LocalizerConfig::candidate_ransac_budget`]).
+    ransac_iterations: u32,
+    /// Skipped by the matching budget (decided before the parallel phase).
+    over_budget: bool,
 }
 
 /// Localizes queries against one map. Build once, call [`Localizer::localize`] per frame.
@@ -90,6 +98,8 @@ pub struct Localizer<'m, D: AsRef<[u8]>> {
     final_ransac: AbsolutePoseRansac,
     inlier_indices: Vec<u32>,
     candidate_order: Vec<u32>,
+    /// (rank, image) of the candidates to process, largest image first.
+    schedule: Vec<(u32, u32)>,
 }
 
 impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
@@ -137,6 +147,9 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
                     pose_local: None,
                     micros: [0; 3],
                     skipped: false,
+                    observations: 0,
+                    ransac_iterations: 0,
+                    over_budget: false,
                 })
             })
             .collect();
@@ -170,6 +183,7 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             final_ransac: AbsolutePoseRansac::with_capacity(caps.max_pooled_matches),
             inlier_indices: Vec::with_capacity(caps.max_pooled_matches),
             candidate_order: Vec::with_capacity(caps.max_candidates),
+            schedule: Vec::with_capacity(caps.max_candidates),
             pool,
             config,
         })
@@ -225,6 +239,7 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             + self.pooled_weights.capacity() * 8
             + self.final_ransac.workspace_bytes()
             + self.inlier_indices.capacity() * 4
+            + self.schedule.capacity() * 8
     }
 
     /// Localizes one query. Does not allocate; runs the candidates on the worker pool.
@@ -309,12 +324,42 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
         // Per-candidate phase: matching, temporary pose, semantic score.
         let t = Instant::now();
         let count = self.candidate_order.len();
+        // The per-query work budgets, decided here from sizes alone so that every thread
+        // count does the same work: candidates in rank order until the matching budget is
+        // spent, and the candidate-RANSAC iteration budget split evenly over those.
+        let mut pairs_left = self.config.matching_budget_pairs;
+        let mut matched = 0u32;
+        self.schedule.clear();
         for (i, &image) in self.candidate_order.iter().enumerate() {
+            let observations = self.map.images().get(image as usize).map_or(0, |r| r.obs_count.get());
+            let pairs = (n as u64).saturating_mul(u64::from(observations));
+            // The top-ranked candidate always runs.
+            let over_budget = i > 0 && pairs > pairs_left;
+            if !over_budget {
+                pairs_left = pairs_left.saturating_sub(pairs);
+                matched += 1;
+                self.schedule.push((i as u32, image));
+            }
             if let Ok(mut slot) = self.slots[i].lock() {
                 slot.image = image;
                 slot.retrieval_score = scores[i];
+                slot.observations = observations;
+                slot.over_budget = over_budget;
             }
         }
+        let per_candidate = (self.config.candidate_ransac_budget / matched.max(1)).max(1);
+        let ransac_iterations = self.config.candidate_ransac.max_iterations.min(per_candidate);
+        for slot in &self.slots[..count] {
+            if let Ok(mut slot) = slot.lock() {
+                slot.ransac_iterations = ransac_iterations;
+            }
+        }
+        // Largest images first (ties by rank), claimed one at a time by whichever worker is
+        // free: the longest tasks do not end up last on one worker.
+        let images = self.map.images();
+        self.schedule.sort_unstable_by_key(|&(rank, image)| {
+            (std::cmp::Reverse(images.get(image as usize).map_or(0, |r| r.obs_count.get())), rank)
+        });
         let labels = if mode == Mode::Semantic { query.labels } else { None };
         let ctx = CandidateContext {
             map: self.map,
@@ -327,15 +372,37 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
         };
         let workers = &self.workers;
         let slots = &self.slots[..count];
-        let run = |i: usize| {
+        let schedule = &self.schedule[..];
+        let next = AtomicUsize::new(0);
+        let worker_loop = || {
             let worker_index = rayon::current_thread_index().unwrap_or(0) % workers.len();
-            if let (Ok(mut worker), Ok(mut slot)) = (workers[worker_index].lock(), slots[i].lock()) {
-                ctx.process(i, &mut worker, &mut slot);
+            let Ok(mut worker) = workers[worker_index].lock() else { return };
+            loop {
+                let at = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&(rank, _)) = schedule.get(at) else { break };
+                // The candidate most likely matched next: its first descriptors are pulled
+                // into the cache while this one's last tile runs (a hint only).
+                let upcoming = schedule
+                    .get(next.load(Ordering::Relaxed))
+                    .and_then(|&(_, image)| ctx.map.image_observations(image as usize))
+                    .map_or(&[][..], |(_, descriptors)| descriptors);
+                if let Some(Ok(mut slot)) = slots.get(rank as usize).map(|s| s.lock()) {
+                    ctx.process(rank as usize, &mut worker, &mut slot, upcoming);
+                }
             }
         };
+        // Budget-skipped candidates get their empty result here.
+        for slot in slots {
+            if let Ok(mut slot) = slot.lock()
+                && slot.over_budget
+            {
+                slot.reset();
+                slot.skipped = true;
+            }
+        }
         match &self.pool {
-            Some(pool) => pool.install(|| (0..count).into_par_iter().for_each(run)),
-            None => (0..count).for_each(run),
+            Some(pool) => pool.install(|| run_on_each(workers.len(), &worker_loop)),
+            None => worker_loop(),
         }
         out.timings.candidates_wall_us = micros(t) + prep_us;
 
@@ -516,18 +583,16 @@ struct CandidateContext<'a, D: AsRef<[u8]>> {
 
 impl<D: AsRef<[u8]>> CandidateContext<'_, D> {
     /// Matching, lifting, temporary pose and semantic score of candidate `rank`.
-    fn process(&self, rank: usize, worker: &mut Worker, slot: &mut Slot) {
-        slot.pairs.clear();
-        slot.pose_local = None;
-        slot.micros = [0; 3];
-        slot.result = empty_candidate(slot.image, slot.retrieval_score);
+    /// `upcoming` is the descriptors of the candidate likely matched next (a cache hint).
+    fn process(&self, rank: usize, worker: &mut Worker, slot: &mut Slot, upcoming: &[u8]) {
+        slot.reset();
         slot.skipped = self.deadline.is_some_and(|d| Instant::now() > d);
         if slot.skipped {
             return;
         }
         let t = Instant::now();
         let Some((observations, descriptors)) = self.map.image_observations(slot.image as usize) else { return };
-        let Ok(summary) = worker.scratch.match_image(self.prepared, descriptors, observations.len(), self.config.ratio, &mut worker.matches)
+        let Ok(summary) = worker.scratch.match_image_prefetching(self.prepared, descriptors, observations.len(), self.config.ratio, &mut worker.matches, upcoming)
         else {
             return;
         };
@@ -555,6 +620,7 @@ impl<D: AsRef<[u8]>> CandidateContext<'_, D> {
             let opts = RansacOptions {
                 seed: SplitMix64::for_stream(self.config.seed, rank as u64).next_u64(),
                 deadline: self.deadline,
+                max_iterations: slot.ransac_iterations,
                 ..self.config.candidate_ransac.clone()
             };
             if let Ok(est) = worker.ransac.estimate(&worker.image_points, &worker.world_points, None, self.camera.mean_focal(), &opts) {
@@ -587,6 +653,28 @@ impl<D: AsRef<[u8]>> CandidateContext<'_, D> {
             slot.result.semantic_truncated = s.truncated;
         }
         slot.micros[2] = micros(t);
+    }
+}
+
+impl Slot {
+    /// Clears the outputs of a previous query (keeps image, score and budgets).
+    fn reset(&mut self) {
+        self.pairs.clear();
+        self.pose_local = None;
+        self.micros = [0; 3];
+        self.result = empty_candidate(self.image, self.retrieval_score);
+        self.skipped = false;
+    }
+}
+
+/// Runs `f` once on each of `n` pool threads where they are free (`rayon::join` keeps the
+/// jobs on the stack: no allocation). A thread that finds no free peer runs the next copy
+/// itself; `f` must cope with running after another copy has finished.
+fn run_on_each<F: Fn() + Sync>(n: usize, f: &F) {
+    if n <= 1 {
+        f();
+    } else {
+        rayon::join(f, || run_on_each(n - 1, f));
     }
 }
 

@@ -119,6 +119,12 @@ pub struct Pass {
     pub retrieval_bytes: f64,
     /// Final RANSAC iterations, summed.
     pub final_iterations: u64,
+    /// Queries marked degraded (a deadline passed or a work budget cut candidates).
+    pub degraded: usize,
+    /// Largest matching work of one query, descriptor pairs (query features x database
+    /// features, summed over its candidates): compare with
+    /// `LocalizerConfig::matching_budget_pairs`.
+    pub max_matching_pairs: u64,
     /// Refused queries by reason.
     pub refusals: std::collections::BTreeMap<String, usize>,
 }
@@ -150,7 +156,10 @@ pub fn run_pass<D: AsRef<[u8]> + Sync>(localizer: &mut Localizer<'_, D>, map: &M
                 pass.stages.push(stage_values(&loc.timings, end_to_end));
                 pass.localized += usize::from(loc.success());
                 pass.final_iterations += u64::from(loc.iterations);
+                pass.degraded += usize::from(loc.degraded);
                 let (madds, fmas, bytes) = work_of(map, localizer, q, &loc);
+                let dim = f64::from(map.meta().descriptor_dim.get()).max(1.0);
+                pass.max_matching_pairs = pass.max_matching_pairs.max((madds / dim) as u64);
                 pass.matching_madds += madds;
                 pass.retrieval_fmas += fmas;
                 pass.retrieval_bytes += bytes;

@@ -147,6 +147,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 "final_stopped_by": loc.stopped_by.map(|s| format!("{s:?}")),
                 "pooled_matches": loc.pooled_matches,
                 "localized": loc.success(),
+                "degraded": loc.degraded,
                 "ratio_to_p99": end_to_end as f64 / stats[STAGES.len() - 1].p99.max(1) as f64,
             }));
         }
@@ -164,6 +165,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 "queries": pass.stages.len(),
                 "localized": pass.localized,
                 "refused": pass.refused,
+                "degraded": pass.degraded,
+                "max_matching_pairs_per_query": pass.max_matching_pairs,
                 "refusals": pass.refusals,
                 "k": k,
                 "matching_madd_per_s_per_core": matching_rate,
