@@ -5,11 +5,17 @@
 //! multiply-adds per second. After the criterion runs, a summary line per kernel compares
 //! the matcher's own best time with `peak_madd_rate` measured in the same process.
 //!
+//! The `pipeline_shape` case mimics one query of the city world: 730 query features (not
+//! a multiple of the 64-query register tile) against 30 images of 982 descriptors, each
+//! call drawing its images from a 32 MB pool so they come from memory, not the cache, and
+//! passing the next image as the prefetch hint, as the localizer does.
+//!
 //! Run: `cargo bench --bench matching -- --warm-up-time 1 --measurement-time 3`
 
 use criterion::{BenchmarkId, Criterion, Throughput};
 use semloc::matching::{
-    DescriptorKind, Kernel, Matcher, RatioMatch, peak_fma_rate, peak_madd_rate,
+    DescriptorKind, Kernel, MatchScratch, Matcher, PreparedQuery, RatioMatch, peak_fma_rate,
+    peak_madd_rate,
 };
 use semloc::rng::SplitMix64;
 use std::hint::black_box;
@@ -55,10 +61,37 @@ fn match_all(matcher: &mut Matcher, setup: &Setup, out: &mut [RatioMatch]) -> us
     written
 }
 
+const SHAPE_QUERY: usize = 730;
+const SHAPE_DB: usize = 982;
+const SHAPE_POOL: usize = 256;
+
+/// One pipeline-shaped query: 30 images from the pool, starting at `*next`.
+fn match_shape(
+    scratch: &mut MatchScratch,
+    prepared: &PreparedQuery,
+    pool: &[u8],
+    next: &mut usize,
+    out: &mut [RatioMatch],
+) -> usize {
+    let row = SHAPE_DB * DIM;
+    let mut written = 0;
+    for _ in 0..30 {
+        let image = &pool[*next * row..(*next + 1) * row];
+        *next = (*next + 1) % SHAPE_POOL;
+        let upcoming = &pool[*next * row..(*next + 1) * row];
+        written += scratch
+            .match_image_prefetching(prepared, image, SHAPE_DB, 0.9, out, upcoming)
+            .unwrap()
+            .written;
+    }
+    written
+}
+
 fn main() {
     let mut criterion = Criterion::default().configure_from_args();
     let kernels: Vec<Kernel> = Kernel::available().collect();
     let mut summary = Vec::new();
+    let mut shape_summary = Vec::new();
     let cases = [
         (DescriptorKind::U8, 1),
         (DescriptorKind::U8, 30),
@@ -92,6 +125,33 @@ fn main() {
         }
         group.finish();
     }
+    {
+        let mut rng = SplitMix64::new(9);
+        let query = descriptors(&mut rng, DescriptorKind::U8, SHAPE_QUERY);
+        let pool = descriptors(&mut rng, DescriptorKind::U8, SHAPE_DB * SHAPE_POOL);
+        let madds = (SHAPE_QUERY * SHAPE_DB * DIM * 30) as u64;
+        let mut group = criterion.benchmark_group("pipeline_shape_U8_730x30x982");
+        group.throughput(Throughput::Elements(madds));
+        group.sample_size(10);
+        for &kernel in kernels.iter().filter(|k| **k != Kernel::Scalar) {
+            let mut prepared = PreparedQuery::new(8192, DIM, DescriptorKind::U8, kernel);
+            prepared.set(&query, SHAPE_QUERY).unwrap();
+            let mut scratch = MatchScratch::for_query(&prepared);
+            let mut out = vec![RatioMatch::default(); 4096];
+            let mut next = 0;
+            group.bench_function(BenchmarkId::from_parameter(kernel.name()), |b| {
+                b.iter(|| black_box(match_shape(&mut scratch, &prepared, &pool, &mut next, &mut out)))
+            });
+            let mut best = f64::INFINITY;
+            for _ in 0..5 {
+                let start = Instant::now();
+                black_box(match_shape(&mut scratch, &prepared, &pool, &mut next, &mut out));
+                best = best.min(start.elapsed().as_secs_f64());
+            }
+            shape_summary.push((kernel, madds as f64 / best, best));
+        }
+        group.finish();
+    }
     criterion.final_summary();
     println!("\nmatcher vs. peak multiply-add rate of the same instruction (one core):");
     for &kernel in &kernels {
@@ -120,6 +180,14 @@ fn main() {
                 seconds * 1e3,
                 rate / 1e9,
                 100.0 * rate / peak
+            );
+        }
+        for &(_, rate, seconds) in shape_summary.iter().filter(|s| s.0 == kernel) {
+            println!(
+                "    U8 pipeline shape 730 x 30 x 982 (from memory): {:>8.3} ms, {:>7.1} G madd/s = {:>5.1}% of peak",
+                seconds * 1e3,
+                rate / 1e9,
+                100.0 * rate / int_peak
             );
         }
     }

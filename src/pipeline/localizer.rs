@@ -64,8 +64,6 @@ struct Slot {
     /// Not processed: the deadline had passed, or the query's matching budget was spent on
     /// higher-ranked candidates.
     skipped: bool,
-    /// Db descriptors of the candidate image (its observations).
-    observations: u32,
     /// Iteration cap of this candidate's RANSAC: the configured one, or less under the
     /// query's iteration budget (see [`LocalizerConfig::candidate_ransac_budget`]).
     ransac_iterations: u32,
@@ -147,7 +145,6 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
                     pose_local: None,
                     micros: [0; 3],
                     skipped: false,
-                    observations: 0,
                     ransac_iterations: 0,
                     over_budget: false,
                 })
@@ -343,7 +340,6 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             if let Ok(mut slot) = self.slots[i].lock() {
                 slot.image = image;
                 slot.retrieval_score = scores[i];
-                slot.observations = observations;
                 slot.over_budget = over_budget;
             }
         }
