@@ -208,6 +208,9 @@ pub struct LocalizerConfig {
     /// `candidate_ransac_budget`. Default 2^26 (~67 M pairs, 2,048 features against 30
     /// images of ~1,100 descriptors), above every query of the generated city world at
     /// k = 30; it cuts the adversarial k = 64 worst case to about the cost of k = 30.
+    /// Raise it with the features per query and the candidates' sizes (4,096 SuperPoint
+    /// features against 50 images of 2,000 keypoints is ~410 M pairs); `u64::MAX` turns
+    /// it off.
     pub matching_budget_pairs: u64,
 }
 

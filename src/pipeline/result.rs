@@ -78,7 +78,9 @@ pub struct Localization {
     pub candidates: heapless::Vec<CandidateResult, MAX_REPORTED_CANDIDATES>,
     /// Time per stage.
     pub timings: StageTimings,
-    /// The deadline passed and stages were cut short.
+    /// Stages were cut short: the deadline passed, or the matching budget
+    /// ([`crate::pipeline::LocalizerConfig::matching_budget_pairs`]) left lower-ranked
+    /// candidates unmatched.
     pub degraded: bool,
     /// Query features beyond the capacity, ignored.
     pub features_truncated: u32,

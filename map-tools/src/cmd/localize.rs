@@ -56,6 +56,12 @@ pub struct Args {
     /// submitted). Default: `--k` for every query.
     #[arg(long, value_name = "N")]
     pub night_k: Option<usize>,
+    /// Per-query matching budget in descriptor pairs (query features x candidate
+    /// descriptors, summed over the candidates); lower-ranked candidates beyond it are
+    /// skipped and the query reported degraded. Default: the library's (2^26); raise it
+    /// for large feature sets (e.g. SuperPoint 4096 at k = 50), 0 = unlimited.
+    #[arg(long, value_name = "PAIRS")]
+    pub matching_budget: Option<u64>,
     /// `name condition` per line, for `--night-k` (default: DATASET/conditions.txt).
     #[arg(long, value_name = "FILE")]
     pub conditions: Option<PathBuf>,
@@ -102,6 +108,7 @@ impl Args {
             weighting: WeightingArg::Agreement,
             k: 30,
             night_k: None,
+            matching_budget: None,
             conditions: None,
             threads: 2,
             threshold: 12.0,
@@ -197,6 +204,8 @@ pub struct BatchReport {
     pub latencies_us: Vec<u64>,
     /// Queries attempted.
     pub queries: usize,
+    /// Queries whose result is marked degraded (work budget or deadline).
+    pub degraded: usize,
 }
 
 impl BatchReport {
@@ -241,6 +250,9 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
     config.final_ransac.max_error_px = args.threshold;
     config.candidate_ransac.max_error_px = args.threshold;
     args.weighting.apply(&mut config);
+    if let Some(pairs) = args.matching_budget {
+        config.matching_budget_pairs = if pairs == 0 { u64::MAX } else { pairs };
+    }
     let mut localizer = Localizer::new(&map, config).context("building the localizer")?;
     let night: HashSet<String> = match args.night_k {
         None => HashSet::new(),
@@ -271,6 +283,7 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let mut totals = Vec::with_capacity(loaded.len());
+    let mut degraded = 0usize;
     for (qi, q) in loaded.iter().enumerate() {
         let query = q.as_query();
         // The conditions file may name queries as the list does or as the submission does.
@@ -281,6 +294,7 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
         match &result {
             Ok(loc) => {
                 totals.push(loc.timings.total_us);
+                degraded += loc.degraded as usize;
                 match loc.pose {
                     Some(p) => poses.push((q.name.clone(), p)),
                     None => failed.push(format!("{} ({} inliers)", q.name, loc.inliers)),
@@ -301,7 +315,7 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
     }
     let named: Vec<(String, semloc::geometry::Pose)> = poses.iter().map(|(n, p)| (args.submission_names.apply(n).to_string(), *p)).collect();
     write_poses(&args.output, &named)?;
-    let report = BatchReport { poses, failed, latencies_us: totals, queries: loaded.len() };
+    let report = BatchReport { poses, failed, latencies_us: totals, queries: loaded.len(), degraded };
     if !verbose {
         return Ok(report);
     }
@@ -320,6 +334,12 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
     );
     if !report.failed.is_empty() {
         println!("not localized: {}", report.failed.join(", "));
+    }
+    if report.degraded > 0 {
+        println!(
+            "{} queries degraded: lower-ranked candidates skipped by the matching budget (--matching-budget) or a deadline",
+            report.degraded
+        );
     }
     Ok(report)
 }
