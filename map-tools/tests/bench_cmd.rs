@@ -39,6 +39,7 @@ fn bench_reports_every_key_and_gates_on_p99() {
         for stage in STAGES {
             for p in ["p50", "p90", "p99", "max"] {
                 assert!(run["stages"][stage][p].is_u64(), "threads.{t}.stages.{stage}.{p} missing");
+                assert!(run["stages_per_query_median"][stage][p].is_u64(), "threads.{t}.stages_per_query_median.{stage}.{p} missing");
             }
             let s = &run["stages"][stage];
             assert!(s["p50"].as_u64() <= s["p90"].as_u64() && s["p90"].as_u64() <= s["p99"].as_u64() && s["p99"].as_u64() <= s["max"].as_u64());

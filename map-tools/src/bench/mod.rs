@@ -141,6 +141,27 @@ impl Pass {
     }
 }
 
+/// Percentiles over the queries of each query's *median* over the passes, per stage in
+/// [`STAGES`] order. A stall that hits one query in one pass (scheduling, a host-side
+/// page fault on a shared virtual machine) moves the per-pass percentiles, not this; it
+/// measures the work each query needs. Passes must hold the same queries in the same
+/// order (they do: refusals are deterministic).
+pub fn per_query_median(passes: &[Pass]) -> Vec<Percentiles> {
+    let queries = passes.iter().map(|p| p.stages.len()).min().unwrap_or(0);
+    (0..STAGES.len())
+        .map(|s| {
+            let medians: Vec<u64> = (0..queries)
+                .map(|q| {
+                    let mut v: Vec<u64> = passes.iter().map(|p| p.stages[q][s]).collect();
+                    v.sort_unstable();
+                    v[(v.len() - 1) / 2]
+                })
+                .collect();
+            Percentiles::of(&medians)
+        })
+        .collect()
+}
+
 /// Localizes every query once and records the timings and the work done. The work
 /// counters are computed after each query, outside the timed call.
 pub fn run_pass<D: AsRef<[u8]> + Sync>(localizer: &mut Localizer<'_, D>, map: &Map<D>, queries: &[LoadedQuery]) -> Pass {
@@ -397,6 +418,19 @@ mod tests {
         let a = Percentiles { p50: 10, p90: 20, p99: 30, max: 40 };
         let noisy = Percentiles { p50: 100, p90: 200, p99: 300, max: 400 };
         assert_eq!(Percentiles::median_of(&[a, noisy, a]), a);
+    }
+
+    #[test]
+    fn per_query_median_drops_a_stall_that_hits_one_pass() {
+        let pass = |stalled: Option<usize>| Pass {
+            stages: (0..100u64).map(|q| [q + 1 + if Some(q as usize) == stalled { 10_000 } else { 0 }; 10]).collect(),
+            ..Pass::default()
+        };
+        // Each pass stalls a different query: every per-pass max is 10,000 off.
+        let passes = [pass(Some(3)), pass(Some(50)), pass(Some(97))];
+        assert!(passes.iter().all(|p| p.percentiles()[9].max > 10_000));
+        let robust = per_query_median(&passes);
+        assert_eq!((robust[9].p50, robust[9].p99, robust[9].max), (50, 99, 100));
     }
 
     #[test]

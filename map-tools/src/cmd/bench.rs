@@ -26,7 +26,9 @@ use semloc::matching::{DescriptorKind, peak_fma_rate, peak_madd_rate};
 use semloc::pipeline::{Localizer, LocalizerConfig};
 use serde_json::{Value, json};
 
-use crate::bench::{Pass, Percentiles, STAGES, compare_p99, machine, object, proc_status_bytes, read_bandwidth, run_pass, worst_case_query};
+use crate::bench::{
+    Pass, Percentiles, STAGES, compare_p99, machine, object, per_query_median, proc_status_bytes, read_bandwidth, run_pass, worst_case_query,
+};
 use crate::localize::{LoadedQuery, QuerySources, load_queries};
 
 /// Arguments of `map-tools bench`.
@@ -113,6 +115,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         run_pass(&mut localizer, &map, &queries[..args.warmup.min(queries.len())]);
         let passes: Vec<Pass> = (0..args.repeats).map(|_| run_pass(&mut localizer, &map, &queries)).collect();
         let stats: Vec<Percentiles> = (0..STAGES.len()).map(|s| Percentiles::median_of(&passes.iter().map(|p| p.percentiles()[s]).collect::<Vec<_>>())).collect();
+        let robust = per_query_median(&passes);
         let qps = median(passes.iter().map(|p| p.stages.len() as f64 / p.wall_secs.max(1e-9)).collect());
         let pass = &passes[passes.len() / 2];
         let stage_secs = |name: &str| STAGES.iter().position(|s| *s == name).map_or(0.0, |i| pass.stage_sum(i) as f64 * 1e-6);
@@ -154,12 +157,14 @@ pub fn run(args: Args) -> Result<ExitCode> {
         localizer.set_k(k);
         worst_cases.push((t.to_string(), Value::Array(cases)));
 
-        summaries.push((t, stats.clone(), qps));
+        summaries.push((t, stats.clone(), qps, robust.clone()));
         let stages_json = object(STAGES.iter().zip(&stats).map(|(s, p)| (s.to_string(), p.to_json())));
+        let robust_json = object(STAGES.iter().zip(&robust).map(|(s, p)| (s.to_string(), p.to_json())));
         per_thread.push((
             t.to_string(),
             json!({
                 "stages": stages_json,
+                "stages_per_query_median": robust_json,
                 "qps": qps,
                 "workspace_bytes": workspace,
                 "queries": pass.stages.len(),
@@ -263,7 +268,7 @@ fn median(mut v: Vec<f64>) -> f64 {
     v.get(v.len().saturating_sub(1) / 2).copied().unwrap_or(0.0)
 }
 
-fn print_summary(report: &Value, summaries: &[(usize, Vec<Percentiles>, f64)]) {
+fn print_summary(report: &Value, summaries: &[(usize, Vec<Percentiles>, f64, Vec<Percentiles>)]) {
     println!(
         "map {} ({} images, {} points), {} queries, k = {}, kernel {}, {} repeat(s)",
         report["map"].as_str().unwrap_or("?"),
@@ -274,11 +279,17 @@ fn print_summary(report: &Value, summaries: &[(usize, Vec<Percentiles>, f64)]) {
         report["kernel"].as_str().unwrap_or("?"),
         report["repeats"]
     );
-    for (t, stats, qps) in summaries {
+    for (t, stats, qps, robust) in summaries {
         println!("{t} thread(s): {qps:.1} queries/s; microseconds (matching, temporary_pose, semantic summed over candidates):");
         println!("  {:<16} {:>9} {:>9} {:>9} {:>9}", "stage", "p50", "p90", "p99", "max");
         for (s, p) in STAGES.iter().zip(stats) {
             println!("  {s:<16} {:>9} {:>9} {:>9} {:>9}", p.p50, p.p90, p.p99, p.max);
+        }
+        if let Some(e) = robust.last() {
+            println!(
+                "  end_to_end over each query's median of the passes (stalls of one pass removed): p50 {} p90 {} p99 {} max {}",
+                e.p50, e.p90, e.p99, e.max
+            );
         }
         if let Some(cases) = report["worst_case"][t.to_string()].as_array() {
             for c in cases {
