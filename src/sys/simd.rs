@@ -142,6 +142,8 @@ pub(crate) struct BestF32<'a> {
 }
 
 /// One tile of integer db descriptors, as the kernel of `kernel` wants it.
+// Off x86-64 only the scalar path exists and reads none of the SIMD layouts.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(crate) struct IntTile<'a> {
     /// VNNI: raw rows (`count * dim` bytes). AVX2: rows widened to i16 in `i16_rows`.
     pub raw_rows: &'a [u8],
@@ -208,6 +210,7 @@ pub(crate) fn scalar_correction(row: &[u8], signed: bool, sum_factor: i32) -> i3
 ///
 /// Panics (programmer error) if the kernel is unsupported or a length is inconsistent.
 #[allow(clippy::too_many_arguments)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
 pub(crate) fn int_tile(
     kernel: Kernel,
     query_bytes: &[u8],
