@@ -26,6 +26,10 @@ use super::reader::header_crc;
 pub trait SectionSource: std::fmt::Debug {
     /// Length in bytes.
     fn len(&self) -> u64;
+    /// Whether the section is empty.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
     /// CRC-32 (IEEE) of the bytes, as the section table stores it.
     fn crc32(&self) -> u32;
     /// Writes exactly [`SectionSource::len`] bytes to `out`.

@@ -633,7 +633,7 @@ mod tests {
         assert!(*map.grid_cells.last().unwrap() as usize == map.points.len());
     }
 
-    /// Spilled descriptors are spliced into exactly the bytes `write_map` writes from
+    /// Spilled descriptors are streamed into exactly the bytes `write_map` writes from
     /// memory, for every descriptor storage and with sections after the descriptors.
     #[test]
     fn spilled_descriptors_write_the_same_bytes() {
