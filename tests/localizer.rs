@@ -22,7 +22,10 @@ fn same_pose_bit_for_bit_across_runs_and_thread_counts() {
     let map = tiny.map();
     for mode in [Mode::Semantic, Mode::Plain] {
         let mut one = Localizer::new(&map, config(1, mode)).unwrap();
-        let mut two = Localizer::new(&map, config(2, mode)).unwrap();
+        // Two threads, with the retrieval scan split over both workers even on tiny.
+        let mut split = config(2, mode);
+        split.parallel_retrieval_min_images = 0;
+        let mut two = Localizer::new(&map, split).unwrap();
         for q in &tiny.queries {
             let a = one.localize(&common::query(q)).unwrap();
             let b = two.localize(&common::query(q)).unwrap();

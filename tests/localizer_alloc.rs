@@ -29,6 +29,8 @@ fn localize_does_not_allocate() {
             let mut config = LocalizerConfig::default();
             config.threads = threads;
             config.mode = mode;
+            // With two threads, split the retrieval scan over both workers even on tiny.
+            config.parallel_retrieval_min_images = 0;
             localizers.push((threads, mode, Localizer::new(&map, config).unwrap()));
         }
     }
@@ -38,9 +40,11 @@ fn localize_does_not_allocate() {
         for q in &tiny.queries {
             let _ = localizer.localize(&common::query(q));
         }
+        // Four rounds: well past any allocator that amortises over tens of calls (rayon's
+        // injector, which this localizer no longer uses, allocated every 63 calls).
         let region = Region::new(GLOBAL);
         let mut localized = 0;
-        for q in &tiny.queries {
+        for q in tiny.queries.iter().cycle().take(4 * tiny.queries.len()) {
             let result = localizer.localize(&common::query(q)).unwrap();
             localized += result.success() as usize;
             drop(result);

@@ -152,7 +152,8 @@ impl Default for Capacities {
 pub struct LocalizerConfig {
     /// Buffer sizes, fixed at construction.
     pub capacities: Capacities,
-    /// Worker threads of the localizer's own pool (not rayon's global one). Default 2.
+    /// Threads of the localizer, the caller included (a team of `threads - 1` worker
+    /// threads started once in `Localizer::new`; see `sys::workers`). Default 2.
     pub threads: usize,
     /// Candidates retrieved per query (the paper: 30 by day, 50 at night). Default 30.
     pub k: usize,
@@ -212,6 +213,10 @@ pub struct LocalizerConfig {
     /// features against 50 images of 2,000 keypoints is ~410 M pairs); `u64::MAX` turns
     /// it off.
     pub matching_budget_pairs: u64,
+    /// With two or more threads, databases of at least this many images are scanned by
+    /// two workers, one half each (the merged top k is exactly the one-thread result).
+    /// Default 2,048: below it, waking the second worker costs more than half a scan saves.
+    pub parallel_retrieval_min_images: usize,
 }
 
 impl Default for LocalizerConfig {
@@ -241,6 +246,7 @@ impl Default for LocalizerConfig {
             seed: 0x5E31_0C,
             candidate_ransac_budget: 15_000,
             matching_budget_pairs: 1 << 26,
+            parallel_retrieval_min_images: 2048,
         }
     }
 }

@@ -1,7 +1,7 @@
 //! The localizer: one query in, one pose out, with every buffer allocated up front.
 
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::{DVec2, DVec3};
@@ -17,6 +17,7 @@ use crate::ransac::{AbsolutePoseRansac, RansacOptions};
 use crate::retrieval::Retriever;
 use crate::rng::SplitMix64;
 use crate::semantics::{LabelView, score_pose};
+use crate::sys::workers::Workers;
 
 /// Why a localizer could not be built for a map and configuration.
 #[derive(Debug, thiserror::Error)]
@@ -80,9 +81,12 @@ struct Slot {
 pub struct Localizer<'m, D: AsRef<[u8]>> {
     map: &'m Map<D>,
     config: LocalizerConfig,
-    pool: Option<rayon::ThreadPool>,
+    /// The worker team (the caller is member 0); `None` with one thread.
+    pool: Option<Workers>,
     row_bytes: usize,
     retriever: Retriever,
+    /// With two or more threads: the retriever of the second half of the database.
+    second_retriever: Option<Retriever>,
     global_query: Vec<f32>,
     prepared: PreparedQuery,
     normalized: Vec<DVec2>,
@@ -151,14 +155,7 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             })
             .collect();
         let pool = if config.threads > 1 {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(config.threads)
-                .thread_name(|i| format!("semloc-{i}"))
-                .build()
-                .map_err(|e| LocalizerError::ThreadPool(e.to_string()))?;
-            // Warm the pool up: the first `install` sets up per-thread latches.
-            pool.install(|| rayon::join(|| (), || ()));
-            Some(pool)
+            Some(Workers::new(config.threads, "semloc").map_err(|e| LocalizerError::ThreadPool(e.to_string()))?)
         } else {
             None
         };
@@ -167,6 +164,7 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             map,
             row_bytes: dim * kind.element_size(),
             retriever: Retriever::new(caps.max_candidates, kernel),
+            second_retriever: (config.threads > 1).then(|| Retriever::new(caps.max_candidates, kernel)),
             global_query: vec![0.0; global_dim],
             prepared,
             normalized: vec![DVec2::ZERO; caps.max_query_features],
@@ -227,6 +225,7 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             + slots
             + self.prepared.workspace_bytes()
             + self.retriever.workspace_bytes()
+            + self.second_retriever.as_ref().map_or(0, Retriever::workspace_bytes)
             + self.global_query.capacity() * 4
             + self.normalized.capacity() * size_of::<DVec2>()
             + self.pooled.capacity() * size_of::<(u32, u32, f64)>()
@@ -282,13 +281,41 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
                         crate::retrieval::normalize(&mut self.global_query);
                     }
                 }
-                let top = self
-                    .retriever
-                    .top_k(&self.global_query, database, dim, self.config.k)
-                    .map_err(|_| QueryError::GlobalNotFinite)?;
-                for (i, c) in top.iter().enumerate() {
-                    self.candidate_order.push(c.image);
-                    scores[i] = c.score;
+                let (k, query_vector) = (self.config.k, &self.global_query[..]);
+                let images = database.len() / dim.max(1);
+                let order = &mut self.candidate_order;
+                match (&self.pool, self.second_retriever.as_mut()) {
+                    // Two workers scan one half each; the merge is exact (same scores, same
+                    // tie order), so the candidates do not depend on the thread count.
+                    (Some(pool), Some(second)) if images >= self.config.parallel_retrieval_min_images => {
+                        let half = images / 2;
+                        let (head, tail) = database.split_at(half * dim);
+                        let halves = [(Mutex::new(&mut self.retriever), head, 0), (Mutex::new(second), tail, half as u32)];
+                        let failed = AtomicBool::new(false);
+                        pool.run(&|member| {
+                            let Some((retriever, rows, first)) = halves.get(member) else { return };
+                            let Ok(mut retriever) = retriever.lock() else { return };
+                            if retriever.top_k_from(query_vector, rows, dim, k, *first).is_err() {
+                                failed.store(true, Ordering::Relaxed);
+                            }
+                        });
+                        if failed.load(Ordering::Relaxed) {
+                            return Err(QueryError::GlobalNotFinite.into());
+                        }
+                        let [(a, ..), (b, ..)] = &halves;
+                        let (Ok(a), Ok(b)) = (a.lock(), b.lock()) else { return Err(QueryError::GlobalNotFinite.into()) };
+                        crate::retrieval::merge_top_k(a.results(), b.results(), k, |i, c| {
+                            order.push(c.image);
+                            scores[i] = c.score;
+                        });
+                    }
+                    _ => {
+                        let top = self.retriever.top_k(query_vector, database, dim, k).map_err(|_| QueryError::GlobalNotFinite)?;
+                        for (i, c) in top.iter().enumerate() {
+                            order.push(c.image);
+                            scores[i] = c.score;
+                        }
+                    }
                 }
             }
             (None, None) => return Err(QueryError::NoRetrieval.into()),
@@ -370,9 +397,8 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
         let slots = &self.slots[..count];
         let schedule = &self.schedule[..];
         let next = AtomicUsize::new(0);
-        let worker_loop = || {
-            let worker_index = rayon::current_thread_index().unwrap_or(0) % workers.len();
-            let Ok(mut worker) = workers[worker_index].lock() else { return };
+        let worker_loop = |member: usize| {
+            let Some(Ok(mut worker)) = workers.get(member).map(|w| w.lock()) else { return };
             loop {
                 let at = next.fetch_add(1, Ordering::Relaxed);
                 let Some(&(rank, _)) = schedule.get(at) else { break };
@@ -397,8 +423,8 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             }
         }
         match &self.pool {
-            Some(pool) => pool.install(|| run_on_each(workers.len(), &worker_loop)),
-            None => worker_loop(),
+            Some(pool) => pool.run(&worker_loop),
+            None => worker_loop(0),
         }
         out.timings.candidates_wall_us = micros(t) + prep_us;
 
@@ -667,17 +693,6 @@ impl Slot {
         self.micros = [0; 3];
         self.result = empty_candidate(self.image, self.retrieval_score);
         self.skipped = false;
-    }
-}
-
-/// Runs `f` once on each of `n` pool threads where they are free (`rayon::join` keeps the
-/// jobs on the stack: no allocation). A thread that finds no free peer runs the next copy
-/// itself; `f` must cope with running after another copy has finished.
-fn run_on_each<F: Fn() + Sync>(n: usize, f: &F) {
-    if n <= 1 {
-        f();
-    } else {
-        rayon::join(f, || run_on_each(n - 1, f));
     }
 }
 

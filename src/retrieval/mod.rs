@@ -99,6 +99,11 @@ impl Retriever {
         self.results.capacity() * std::mem::size_of::<Candidate>() + self.scores.capacity() * 4
     }
 
+    /// The candidates of the last successful [`Retriever::top_k`] / [`Retriever::top_k_from`].
+    pub fn results(&self) -> &[Candidate] {
+        &self.results
+    }
+
     /// The `k` database images with the highest dot product with `query` (`dim` values),
     /// sorted by score descending, ties by lower image index. `database` holds one
     /// `dim`-vector per image, row-major. Fewer than `k` images give all of them.
@@ -109,6 +114,20 @@ impl Retriever {
         database: &[F32],
         dim: usize,
         k: usize,
+    ) -> Result<&[Candidate], RetrievalError> {
+        self.top_k_from(query, database, dim, k, 0)
+    }
+
+    /// [`Retriever::top_k`] over a slice of the database whose first row is image
+    /// `first_image`: the candidates carry their index in the whole table. Two workers
+    /// scanning the two halves and [`merge_top_k`] give exactly the whole table's top k.
+    pub fn top_k_from(
+        &mut self,
+        query: &[f32],
+        database: &[F32],
+        dim: usize,
+        k: usize,
+        first_image: u32,
     ) -> Result<&[Candidate], RetrievalError> {
         if query.len() != dim {
             return Err(RetrievalError::DimensionMismatch {
@@ -132,7 +151,7 @@ impl Retriever {
             return Err(RetrievalError::NonFiniteQuery);
         }
         let images = database.len() / dim;
-        if u32::try_from(images).is_err() {
+        if u32::try_from(images).ok().and_then(|n| n.checked_add(first_image)).is_none() {
             return Err(RetrievalError::CapacityExceeded {
                 requested: images,
                 capacity: u32::MAX as usize,
@@ -146,7 +165,7 @@ impl Retriever {
             let scores = &mut self.scores[..rows.len() / dim];
             simd::dot_rows(self.kernel, query, rows, dim, scores);
             for (offset, &score) in scores.iter().enumerate() {
-                let image = (block * SCORE_BLOCK + offset) as u32;
+                let image = first_image + (block * SCORE_BLOCK + offset) as u32;
                 if !score.is_finite() {
                     return Err(RetrievalError::NonFiniteDescriptor { image });
                 }
@@ -154,6 +173,23 @@ impl Retriever {
             }
         }
         Ok(&self.results)
+    }
+}
+
+/// Merges two top-k lists (each sorted by score descending, image ascending; every image
+/// of `first` below every image of `second`, as two halves of one table give) into the
+/// best `k` of both, in the same order, passing them to `emit` with their rank.
+pub fn merge_top_k(first: &[Candidate], second: &[Candidate], k: usize, mut emit: impl FnMut(usize, Candidate)) {
+    let (mut a, mut b) = (first.iter().peekable(), second.iter().peekable());
+    for rank in 0..k {
+        // Equal scores: the lower image, which is `first`'s.
+        let next = match (a.peek(), b.peek()) {
+            (Some(x), Some(y)) if y.score > x.score => b.next(),
+            (Some(_), _) => a.next(),
+            (None, _) => b.next(),
+        };
+        let Some(&candidate) = next else { return };
+        emit(rank, candidate);
     }
 }
 
@@ -294,6 +330,31 @@ mod tests {
         let mut z = [0.0f32; 3];
         normalize(&mut z);
         assert_eq!(z, [0.0; 3]);
+    }
+
+    #[test]
+    fn halves_merged_equal_the_whole_table() {
+        let dim = 8;
+        let mut rng = crate::rng::SplitMix64::new(5);
+        // Scores with many exact ties (values on a coarse grid).
+        let database: Vec<F32> = (0..1000 * dim).map(|_| F32::new((rng.below(4) as f32) * 0.25)).collect();
+        let query: Vec<f32> = (0..dim).map(|i| if i % 2 == 0 { 0.5 } else { 0.25 }).collect();
+        for k in [1, 7, 30, 64] {
+            for split in [1, 250, 500, 999] {
+                let mut whole = Retriever::new(64, Kernel::detect());
+                let expected = whole.top_k(&query, &database, dim, k).unwrap().to_vec();
+                let (head, tail) = database.split_at(split * dim);
+                let (mut r0, mut r1) = (Retriever::new(64, Kernel::detect()), Retriever::new(64, Kernel::detect()));
+                let a = r0.top_k_from(&query, head, dim, k, 0).unwrap();
+                let b = r1.top_k_from(&query, tail, dim, k, split as u32).unwrap();
+                let mut merged = Vec::new();
+                merge_top_k(a, b, k, |rank, c| {
+                    assert_eq!(rank, merged.len());
+                    merged.push(c);
+                });
+                assert_eq!(merged, expected, "k {k}, split {split}");
+            }
+        }
     }
 
     #[test]

@@ -1,6 +1,7 @@
-//! The one module where `unsafe` is allowed: memory mapping ([`mmap`]) and the SIMD
-//! kernels behind run-time CPU feature detection ([`simd`]). Every block states why it
-//! is sound.
+//! The one module where `unsafe` is allowed: memory mapping ([`mmap`]), the SIMD
+//! kernels behind run-time CPU feature detection ([`simd`]) and the allocation-free
+//! worker team that runs borrowed jobs ([`workers`]). Every block states why it is sound.
 
 pub mod mmap;
 pub mod simd;
+pub mod workers;
