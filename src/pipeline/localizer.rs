@@ -76,8 +76,9 @@ struct Slot {
 ///
 /// Memory: everything is allocated in [`Localizer::new`] from the configured capacities
 /// ([`Localizer::workspace_bytes`] tells how much); `localize` does not allocate.
-/// Threads: its own pool of `config.threads` workers. Results do not depend on the thread
-/// count: every candidate has its own random stream derived from the seed and its rank.
+/// Threads: the calling thread and `config.threads - 1` worker threads started in `new`
+/// (an allocation-free team, `sys::workers`). Results do not depend on the thread count:
+/// every candidate has its own random stream derived from the seed and its rank.
 pub struct Localizer<'m, D: AsRef<[u8]>> {
     map: &'m Map<D>,
     config: LocalizerConfig,
@@ -105,7 +106,7 @@ pub struct Localizer<'m, D: AsRef<[u8]>> {
 }
 
 impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
-    /// Allocates the workspace for `map` and starts the worker pool.
+    /// Allocates the workspace for `map` and starts the worker threads.
     pub fn new(map: &'m Map<D>, mut config: LocalizerConfig) -> Result<Self, LocalizerError> {
         let caps = &mut config.capacities;
         caps.max_candidates = caps.max_candidates.clamp(1, MAX_REPORTED_CANDIDATES);
@@ -238,7 +239,7 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
             + self.schedule.capacity() * 8
     }
 
-    /// Localizes one query. Does not allocate; runs the candidates on the worker pool.
+    /// Localizes one query. Does not allocate; runs the candidates on the worker team.
     pub fn localize(&mut self, query: &Query<'_>) -> Result<Localization, LocalizeError> {
         let started = Instant::now();
         let deadline = self.config.deadline.map(|d| started + d);
