@@ -6,7 +6,7 @@ mod common;
 use std::time::Duration;
 
 use semloc::geometry::{Camera, CameraModelId};
-use semloc::pipeline::{Capacities, Localizer, LocalizerConfig, Mode, Query, QueryError};
+use semloc::pipeline::{Capacities, Localizer, LocalizerConfig, Mode, Query, QueryError, SemanticWeighting};
 use semloc::semantics::LabelView;
 
 fn config(threads: usize, mode: Mode) -> LocalizerConfig {
@@ -119,6 +119,24 @@ fn capacities_truncate_and_deadlines_degrade() {
     let r = hurried.localize(&common::query(q)).unwrap();
     assert!(r.degraded, "a passed deadline marks the result degraded");
     assert!(r.candidates.iter().all(|c| c.matches == 0), "no candidate processed after the deadline");
+}
+
+#[test]
+fn bad_configurations_are_refused() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let refused = |c: LocalizerConfig| matches!(Localizer::new(&map, c), Err(semloc::pipeline::LocalizerError::Config(_)));
+    let mut c = config(1, Mode::Semantic);
+    c.threads = 0;
+    assert!(refused(c));
+    let mut c = config(1, Mode::Semantic);
+    c.ratio = 1.5;
+    assert!(refused(c));
+    for bad in [0.0, -0.5, 1.5, f64::NAN] {
+        let mut c = config(1, Mode::Semantic);
+        c.semantic_weighting = SemanticWeighting::RelativeAgreement { full_weight_at: bad, falloff_power: 8, min_projected: 10 };
+        assert!(refused(c), "full_weight_at {bad}");
+    }
 }
 
 #[test]

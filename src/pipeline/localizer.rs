@@ -10,7 +10,7 @@ use crate::geometry::refine::{RefineOptions, refine_pose_on};
 use crate::geometry::{Camera, CauchyLoss, Pose};
 use crate::map::Map;
 use crate::matching::{Kernel, MatchScratch, PreparedQuery, RatioMatch};
-use crate::pipeline::config::{LocalizerConfig, Mode, Pooling};
+use crate::pipeline::config::{LocalizerConfig, Mode, Pooling, SemanticWeighting};
 use crate::pipeline::query::{Query, QueryError};
 use crate::pipeline::result::{CandidateResult, Localization, MAX_REPORTED_CANDIDATES, StageTimings};
 use crate::ransac::{AbsolutePoseRansac, RansacOptions};
@@ -118,6 +118,11 @@ impl<'m, D: AsRef<[u8]> + Sync> Localizer<'m, D> {
         }
         if !(config.ratio > 0.0 && config.ratio <= 1.0) {
             return Err(LocalizerError::Config("ratio must be in (0, 1]"));
+        }
+        if let SemanticWeighting::RelativeAgreement { full_weight_at, .. } = config.semantic_weighting
+            && !(full_weight_at > 0.0 && full_weight_at <= 1.0)
+        {
+            return Err(LocalizerError::Config("semantic_weighting.full_weight_at must be in (0, 1]"));
         }
         config.k = config.k.clamp(1, caps.max_candidates);
         let caps = config.capacities;
