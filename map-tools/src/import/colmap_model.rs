@@ -544,17 +544,53 @@ fn pose_from(q: [f64; 4], t: [f64; 3], what: &str) -> Result<Pose> {
         .ok_or_else(|| anyhow!("{what}: invalid pose q = {q:?}, t = {t:?} (zero or non-finite quaternion, or non-finite translation)"))
 }
 
+/// Reads one COLMAP binary table: a `u64` record count (each record at least
+/// `min_record_bytes`, so a garbled count cannot allocate), the records, then the end of
+/// the file. `parse` reads one record and notes its id in `id` as soon as it has it, so a
+/// failure names the record by id; ids must be unique. `count_label` names the count
+/// field, `what` a record, in messages.
+fn read_bin_table<K: Ord + std::fmt::Display + Copy, T>(
+    path: &Path,
+    count_label: &str,
+    min_record_bytes: u64,
+    what: &str,
+    mut parse: impl FnMut(&mut BinReader, &mut Option<K>) -> Result<T>,
+    key: impl Fn(&T) -> K,
+) -> Result<BTreeMap<K, T>> {
+    let mut r = BinReader::open(path)?;
+    let mut table = BTreeMap::new();
+    let count = r
+        .count(count_label, min_record_bytes)
+        .with_context(|| format!("{}", path.display()))?;
+    for record in 0..count {
+        let mut id = None;
+        let entry = parse(&mut r, &mut id).with_context(|| match id {
+            Some(id) => format!("{}: {what} {id} (record {record})", path.display()),
+            None => format!("{}: {what} record {record}", path.display()),
+        })?;
+        let id = key(&entry);
+        ensure!(
+            table.insert(id, entry).is_none(),
+            "{}: {what} {id} appears twice",
+            path.display()
+        );
+    }
+    r.expect_end()
+        .with_context(|| format!("{}", path.display()))?;
+    Ok(table)
+}
+
 /// Reads `cameras.bin`.
 pub fn read_cameras_bin(path: &Path) -> Result<BTreeMap<u32, CameraDef>> {
     let file = file_label(path);
-    let mut r = BinReader::open(path)?;
-    let mut cameras = BTreeMap::new();
-    let count = r
-        .count("number of cameras", 24)
-        .with_context(|| format!("{}", path.display()))?;
-    for record in 0..count {
-        let camera = (|| -> Result<CameraDef> {
+    read_bin_table(
+        path,
+        "number of cameras",
+        24,
+        "camera",
+        |r, seen| {
             let id = r.u32("camera_id")?;
+            *seen = Some(id);
             let what = format!("camera {id}");
             let model = model_from_id(r.i32("model_id").context(what.clone())?, &file, &what)?;
             let width = r.u64("width")?;
@@ -570,33 +606,22 @@ pub fn read_cameras_bin(path: &Path) -> Result<BTreeMap<u32, CameraDef>> {
                 height,
                 params,
             })
-        })()
-        .with_context(|| format!("{}: camera record {record}", path.display()))?;
-        let id = camera.id;
-        ensure!(
-            cameras.insert(id, camera).is_none(),
-            "{}: camera {id} appears twice",
-            path.display()
-        );
-    }
-    r.expect_end()
-        .with_context(|| format!("{}", path.display()))?;
-    Ok(cameras)
+        },
+        |c| c.id,
+    )
 }
 
 /// Reads `images.bin`.
 pub fn read_images_bin(path: &Path) -> Result<BTreeMap<u32, ImageDef>> {
-    let mut r = BinReader::open(path)?;
-    let mut images = BTreeMap::new();
     // id + pose + camera id + empty name + point count
-    let count = r
-        .count("number of images", 4 + 56 + 4 + 1 + 8)
-        .with_context(|| format!("{}", path.display()))?;
-    for record in 0..count {
-        let mut image_id = None;
-        let image = (|| -> Result<ImageDef> {
+    read_bin_table(
+        path,
+        "number of images",
+        4 + 56 + 4 + 1 + 8,
+        "image",
+        |r, seen| {
             let id = r.u32("image_id")?;
-            image_id = Some(id);
+            *seen = Some(id);
             let q = r.f64s::<4>("qvec")?;
             let t = r.f64s::<3>("tvec")?;
             let camera_id = r.u32("camera_id")?;
@@ -621,35 +646,21 @@ pub fn read_images_bin(path: &Path) -> Result<BTreeMap<u32, ImageDef>> {
                 pose,
                 points2d,
             })
-        })()
-        .with_context(|| match image_id {
-            Some(id) => format!("{}: image {id} (record {record})", path.display()),
-            None => format!("{}: image record {record}", path.display()),
-        })?;
-        let id = image.id;
-        ensure!(
-            images.insert(id, image).is_none(),
-            "{}: image {id} appears twice",
-            path.display()
-        );
-    }
-    r.expect_end()
-        .with_context(|| format!("{}", path.display()))?;
-    Ok(images)
+        },
+        |i| i.id,
+    )
 }
 
 /// Reads `points3D.bin`.
 pub fn read_points3d_bin(path: &Path) -> Result<BTreeMap<u64, Point3DDef>> {
-    let mut r = BinReader::open(path)?;
-    let mut points = BTreeMap::new();
-    let count = r
-        .count("number of points3D", 8 + 24 + 3 + 8 + 8)
-        .with_context(|| format!("{}", path.display()))?;
-    for record in 0..count {
-        let mut point_id = None;
-        let point = (|| -> Result<Point3DDef> {
+    read_bin_table(
+        path,
+        "number of points3D",
+        8 + 24 + 3 + 8 + 8,
+        "point3D",
+        |r, seen| {
             let id = r.u64("point3D_id")?;
-            point_id = Some(id);
+            *seen = Some(id);
             let xyz = r.f64s::<3>("xyz")?;
             let rgb = [r.u8("rgb")?, r.u8("rgb")?, r.u8("rgb")?];
             let error = r.f64("error")?;
@@ -672,21 +683,9 @@ pub fn read_points3d_bin(path: &Path) -> Result<BTreeMap<u64, Point3DDef>> {
                 error,
                 track,
             })
-        })()
-        .with_context(|| match point_id {
-            Some(id) => format!("{}: point3D {id} (record {record})", path.display()),
-            None => format!("{}: point3D record {record}", path.display()),
-        })?;
-        let id = point.id;
-        ensure!(
-            points.insert(id, point).is_none(),
-            "{}: point3D {id} appears twice",
-            path.display()
-        );
-    }
-    r.expect_end()
-        .with_context(|| format!("{}", path.display()))?;
-    Ok(points)
+        },
+        |p| p.id,
+    )
 }
 
 fn sensor_bin(r: &mut BinReader, what: &str) -> Result<SensorId> {
@@ -701,17 +700,17 @@ fn sensor_bin(r: &mut BinReader, what: &str) -> Result<SensorId> {
 
 /// Reads `rigs.bin`.
 pub fn read_rigs_bin(path: &Path) -> Result<BTreeMap<u32, RigDef>> {
-    let mut r = BinReader::open(path)?;
-    let mut rigs = BTreeMap::new();
-    let count = r
-        .count("number of rigs", 8)
-        .with_context(|| format!("{}", path.display()))?;
-    for record in 0..count {
-        let rig = (|| -> Result<RigDef> {
+    read_bin_table(
+        path,
+        "number of rigs",
+        8,
+        "rig",
+        |r, seen| {
             let id = r.u32("rig_id")?;
+            *seen = Some(id);
             let num_sensors = r.u32("num_sensors")?;
             let ref_sensor = if num_sensors > 0 {
-                Some(sensor_bin(&mut r, "reference sensor")?)
+                Some(sensor_bin(r, "reference sensor")?)
             } else {
                 None
             };
@@ -722,7 +721,7 @@ pub fn read_rigs_bin(path: &Path) -> Result<BTreeMap<u32, RigDef>> {
             );
             let mut sensors = Vec::new();
             for _ in 0..others {
-                let sensor = sensor_bin(&mut r, "sensor")?;
+                let sensor = sensor_bin(r, "sensor")?;
                 let pose = match r.u8("has_pose")? {
                     0 => None,
                     1 => Some(pose_from(
@@ -739,30 +738,21 @@ pub fn read_rigs_bin(path: &Path) -> Result<BTreeMap<u32, RigDef>> {
                 ref_sensor,
                 sensors,
             })
-        })()
-        .with_context(|| format!("{}: rig record {record}", path.display()))?;
-        let id = rig.id;
-        ensure!(
-            rigs.insert(id, rig).is_none(),
-            "{}: rig {id} appears twice",
-            path.display()
-        );
-    }
-    r.expect_end()
-        .with_context(|| format!("{}", path.display()))?;
-    Ok(rigs)
+        },
+        |r| r.id,
+    )
 }
 
 /// Reads `frames.bin`.
 pub fn read_frames_bin(path: &Path) -> Result<BTreeMap<u32, FrameDef>> {
-    let mut r = BinReader::open(path)?;
-    let mut frames = BTreeMap::new();
-    let count = r
-        .count("number of frames", 4 + 4 + 56 + 4)
-        .with_context(|| format!("{}", path.display()))?;
-    for record in 0..count {
-        let frame = (|| -> Result<FrameDef> {
+    read_bin_table(
+        path,
+        "number of frames",
+        4 + 4 + 56 + 4,
+        "frame",
+        |r, seen| {
             let id = r.u32("frame_id")?;
+            *seen = Some(id);
             let rig_id = r.u32("rig_id")?;
             let rig_from_world = pose_from(
                 r.f64s::<4>("rig_from_world")?,
@@ -776,7 +766,7 @@ pub fn read_frames_bin(path: &Path) -> Result<BTreeMap<u32, FrameDef>> {
             );
             let mut data_ids = Vec::new();
             for _ in 0..n {
-                let sensor = sensor_bin(&mut r, "data sensor")?;
+                let sensor = sensor_bin(r, "data sensor")?;
                 data_ids.push((sensor, r.u64("data_id")?));
             }
             Ok(FrameDef {
@@ -785,18 +775,9 @@ pub fn read_frames_bin(path: &Path) -> Result<BTreeMap<u32, FrameDef>> {
                 rig_from_world,
                 data_ids,
             })
-        })()
-        .with_context(|| format!("{}: frame record {record}", path.display()))?;
-        let id = frame.id;
-        ensure!(
-            frames.insert(id, frame).is_none(),
-            "{}: frame {id} appears twice",
-            path.display()
-        );
-    }
-    r.expect_end()
-        .with_context(|| format!("{}", path.display()))?;
-    Ok(frames)
+        },
+        |f| f.id,
+    )
 }
 
 // ------------------------------------------------------------------------------------------
