@@ -868,13 +868,36 @@ impl<'a> Tokens<'a> {
     }
 }
 
+/// Reads one COLMAP text table with one record per data line (`#` comments and blank
+/// lines skipped): `parse` reads a record from the line's tokens; ids must be unique.
+/// Errors name the file, the line and, for duplicates, `what` and the id.
+fn read_txt_table<K: Ord + std::fmt::Display + Copy, T>(
+    path: &Path,
+    what: &str,
+    mut parse: impl FnMut(&mut Tokens<'_>) -> Result<T>,
+    key: impl Fn(&T) -> K,
+) -> Result<BTreeMap<K, T>> {
+    let mut lines = TextLines::open(path)?;
+    let mut table = BTreeMap::new();
+    while let Some((n, line)) = lines.next_data()? {
+        let entry = parse(&mut Tokens::new(&line))
+            .with_context(|| format!("{}: line {n}", path.display()))?;
+        let id = key(&entry);
+        ensure!(
+            table.insert(id, entry).is_none(),
+            "{}: line {n}: {what} {id} appears twice",
+            path.display()
+        );
+    }
+    Ok(table)
+}
+
 /// Reads `cameras.txt`.
 pub fn read_cameras_txt(path: &Path) -> Result<BTreeMap<u32, CameraDef>> {
-    let mut lines = TextLines::open(path)?;
-    let mut cameras = BTreeMap::new();
-    while let Some((n, line)) = lines.next_data()? {
-        let camera = (|| -> Result<CameraDef> {
-            let mut t = Tokens::new(&line);
+    read_txt_table(
+        path,
+        "camera",
+        |t| {
             let id: u32 = t.parse("CAMERA_ID")?;
             let name = t.next_str("MODEL")?;
             let model = CameraModelId::from_name(name)
@@ -902,16 +925,9 @@ pub fn read_cameras_txt(path: &Path) -> Result<BTreeMap<u32, CameraDef>> {
                 height,
                 params,
             })
-        })()
-        .with_context(|| format!("{}: line {n}", path.display()))?;
-        let id = camera.id;
-        ensure!(
-            cameras.insert(id, camera).is_none(),
-            "{}: line {n}: camera {id} appears twice",
-            path.display()
-        );
-    }
-    Ok(cameras)
+        },
+        |e| e.id,
+    )
 }
 
 /// Reads `images.txt` (two lines per image; the second may be empty).
@@ -991,11 +1007,10 @@ pub fn read_images_txt(path: &Path) -> Result<BTreeMap<u32, ImageDef>> {
 
 /// Reads `points3D.txt`.
 pub fn read_points3d_txt(path: &Path) -> Result<BTreeMap<u64, Point3DDef>> {
-    let mut lines = TextLines::open(path)?;
-    let mut points = BTreeMap::new();
-    while let Some((n, line)) = lines.next_data()? {
-        let point = (|| -> Result<Point3DDef> {
-            let mut t = Tokens::new(&line);
+    read_txt_table(
+        path,
+        "point3D",
+        |t| {
             let id: u64 = t.parse("POINT3D_ID")?;
             let what = format!("point3D {id}");
             let xyz = t.f64s::<3>("X Y Z").context(what.clone())?;
@@ -1027,16 +1042,9 @@ pub fn read_points3d_txt(path: &Path) -> Result<BTreeMap<u64, Point3DDef>> {
                 error,
                 track,
             })
-        })()
-        .with_context(|| format!("{}: line {n}", path.display()))?;
-        let id = point.id;
-        ensure!(
-            points.insert(id, point).is_none(),
-            "{}: line {n}: point3D {id} appears twice",
-            path.display()
-        );
-    }
-    Ok(points)
+        },
+        |e| e.id,
+    )
 }
 
 fn sensor_txt(t: &mut Tokens<'_>, what: &str) -> Result<SensorId> {
@@ -1051,21 +1059,20 @@ fn sensor_txt(t: &mut Tokens<'_>, what: &str) -> Result<SensorId> {
 
 /// Reads `rigs.txt`.
 pub fn read_rigs_txt(path: &Path) -> Result<BTreeMap<u32, RigDef>> {
-    let mut lines = TextLines::open(path)?;
-    let mut rigs = BTreeMap::new();
-    while let Some((n, line)) = lines.next_data()? {
-        let rig = (|| -> Result<RigDef> {
-            let mut t = Tokens::new(&line);
+    read_txt_table(
+        path,
+        "rig",
+        |t| {
             let id: u32 = t.parse("RIG_ID")?;
             let num_sensors: u32 = t.parse("NUM_SENSORS")?;
             let ref_sensor = if num_sensors > 0 {
-                Some(sensor_txt(&mut t, "REF_SENSOR")?)
+                Some(sensor_txt(t, "REF_SENSOR")?)
             } else {
                 None
             };
             let mut sensors = Vec::new();
             for _ in 1..num_sensors {
-                let sensor = sensor_txt(&mut t, "SENSOR")?;
+                let sensor = sensor_txt(t, "SENSOR")?;
                 let pose = match t.next_str("HAS_POSE")? {
                     "0" => None,
                     "1" => Some(pose_from(
@@ -1083,25 +1090,17 @@ pub fn read_rigs_txt(path: &Path) -> Result<BTreeMap<u32, RigDef>> {
                 ref_sensor,
                 sensors,
             })
-        })()
-        .with_context(|| format!("{}: line {n}", path.display()))?;
-        let id = rig.id;
-        ensure!(
-            rigs.insert(id, rig).is_none(),
-            "{}: line {n}: rig {id} appears twice",
-            path.display()
-        );
-    }
-    Ok(rigs)
+        },
+        |e| e.id,
+    )
 }
 
 /// Reads `frames.txt`.
 pub fn read_frames_txt(path: &Path) -> Result<BTreeMap<u32, FrameDef>> {
-    let mut lines = TextLines::open(path)?;
-    let mut frames = BTreeMap::new();
-    while let Some((n, line)) = lines.next_data()? {
-        let frame = (|| -> Result<FrameDef> {
-            let mut t = Tokens::new(&line);
+    read_txt_table(
+        path,
+        "frame",
+        |t| {
             let id: u32 = t.parse("FRAME_ID")?;
             let rig_id = t.parse("RIG_ID")?;
             let q = t.f64s::<4>("RIG_FROM_WORLD")?;
@@ -1110,7 +1109,7 @@ pub fn read_frames_txt(path: &Path) -> Result<BTreeMap<u32, FrameDef>> {
             let num: u32 = t.parse("NUM_DATA_IDS")?;
             let mut data_ids = Vec::new();
             for _ in 0..num {
-                let sensor = sensor_txt(&mut t, "DATA_ID sensor")?;
+                let sensor = sensor_txt(t, "DATA_ID sensor")?;
                 data_ids.push((sensor, t.parse("DATA_ID")?));
             }
             t.end()?;
@@ -1120,14 +1119,7 @@ pub fn read_frames_txt(path: &Path) -> Result<BTreeMap<u32, FrameDef>> {
                 rig_from_world,
                 data_ids,
             })
-        })()
-        .with_context(|| format!("{}: line {n}", path.display()))?;
-        let id = frame.id;
-        ensure!(
-            frames.insert(id, frame).is_none(),
-            "{}: line {n}: frame {id} appears twice",
-            path.display()
-        );
-    }
-    Ok(frames)
+        },
+        |e| e.id,
+    )
 }
