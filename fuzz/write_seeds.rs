@@ -82,25 +82,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         },
     )?;
 
-    let grid = [U32::new(0)];
-    let empty = MapContents {
-        meta: MapMeta {
-            descriptor_dim: U32::new(128),
-            ..MapMeta::default()
-        },
-        cameras: &[],
-        images: &[],
-        names: &[],
-        points: &[],
-        observations: &[],
-        descriptors: &[],
-        descriptor_source: None,
-        global: None,
-        pca: None,
-        grid: &grid,
-        provenance: None,
-        extra_sections: &[],
-    };
+    let empty = MapContents::empty(MapMeta {
+        descriptor_dim: U32::new(128),
+        ..MapMeta::default()
+    });
     write("empty.semloc", &empty)?;
     Ok(())
 }

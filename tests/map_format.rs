@@ -691,23 +691,7 @@ fn writer_refuses_inconsistent_contents() {
 #[test]
 fn empty_map_and_other_descriptor_kinds_round_trip() {
     // No images, points or global descriptors, a 0 x 0 grid.
-    let meta = MapMeta { descriptor_dim: U32::new(128), ..MapMeta::default() };
-    let grid = [U32::new(0)];
-    let contents = MapContents {
-        meta,
-        cameras: &[],
-        images: &[],
-        names: &[],
-        points: &[],
-        observations: &[],
-        descriptors: &[],
-        descriptor_source: None,
-        global: None,
-        pca: None,
-        grid: &grid,
-        provenance: None,
-        extra_sections: &[],
-    };
+    let contents = MapContents::empty(MapMeta { descriptor_dim: U32::new(128), ..MapMeta::default() });
     let mut bytes = Vec::new();
     write_map(&mut bytes, &contents).unwrap();
     let map = Map::from_bytes(&bytes[..]).unwrap();

@@ -703,25 +703,10 @@ fn seeded_random_mutations_never_panic_and_raw_damage_is_always_detected() {
 #[test]
 fn every_single_bit_flip_is_detected_in_more_layouts_and_on_lund() {
     let empty = {
-        let grid = [U32::new(0)];
-        let contents = MapContents {
-            meta: MapMeta {
-                descriptor_dim: U32::new(128),
-                ..MapMeta::default()
-            },
-            cameras: &[],
-            images: &[],
-            names: &[],
-            points: &[],
-            observations: &[],
-            descriptors: &[],
-            descriptor_source: None,
-            global: None,
-            pca: None,
-            grid: &grid,
-            provenance: None,
-            extra_sections: &[],
-        };
+        let contents = MapContents::empty(MapMeta {
+            descriptor_dim: U32::new(128),
+            ..MapMeta::default()
+        });
         let mut bytes = Vec::new();
         write_map(&mut bytes, &contents).unwrap();
         bytes

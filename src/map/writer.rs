@@ -73,6 +73,31 @@ pub struct MapContents<'a> {
     pub extra_sections: &'a [(SectionKind, &'a [u8])],
 }
 
+/// The grid of a map without points: zero cells' worth of prefix offsets.
+static EMPTY_GRID: [U32; 1] = [U32::ZERO];
+
+impl MapContents<'static> {
+    /// A map with no cameras, images, points or global descriptors (a 0 x 0 grid), with
+    /// `meta` as given: the smallest valid file, for tests and as a starting point.
+    pub fn empty(meta: MapMeta) -> Self {
+        Self {
+            meta,
+            cameras: &[],
+            images: &[],
+            names: &[],
+            points: &[],
+            observations: &[],
+            descriptors: &[],
+            descriptor_source: None,
+            global: None,
+            pca: None,
+            grid: &EMPTY_GRID,
+            provenance: None,
+            extra_sections: &[],
+        }
+    }
+}
+
 /// One section as written.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SectionSummary {
