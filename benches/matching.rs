@@ -163,6 +163,7 @@ fn main() {
             int_peak / 1e9,
             match kernel {
                 Kernel::Avx512Vnni => "vpdpbusd zmm",
+                Kernel::Amx => "tdpbusd tmm",
                 Kernel::Avx2 => "vpmaddwd+vpaddd ymm",
                 Kernel::NeonDotprod => "udot v.4s",
                 Kernel::Neon => "umull+uadalp v.8h",

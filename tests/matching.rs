@@ -167,6 +167,8 @@ fn simd_equals_scalar_and_brute_force_on_random_sets() {
         (128, 70, 300), // > one tile of 256 db rows
         (128, 17, 7),
         (64, 33, 13),
+        (64, 40, 50),  // AMX: a 32-row block, a 16-row block, 2 rows on VNNI
+        (128, 16, 31), // AMX: one 16-row block, 15 rows on VNNI
         (36, 16, 2),
         (8, 65, 5),
         (30, 9, 11), // dim % 4 != 0: VNNI downgrades to AVX2

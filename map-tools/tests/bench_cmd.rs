@@ -96,7 +96,7 @@ fn bench_reports_every_key_and_gates_on_p99() {
         assert!(!report["machine"][key].is_null(), "machine.{key}");
     }
     assert!(
-        ["Avx512Vnni", "Avx2", "Scalar"].contains(&report["kernel"].as_str().unwrap()),
+        ["Amx", "Avx512Vnni", "Avx2", "Scalar"].contains(&report["kernel"].as_str().unwrap()),
         "kernel {}",
         report["kernel"]
     );

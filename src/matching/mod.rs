@@ -295,6 +295,12 @@ fn effective_kernel(requested: Kernel, kind: DescriptorKind, dim: usize) -> Kern
     if dim == 0 {
         return Kernel::Scalar;
     }
+    // AMX runs integer kinds of `dim % 64 == 0`: everything else is VNNI's.
+    let kernel = if kernel == Kernel::Amx && !(kind.is_integer() && dim.is_multiple_of(64)) {
+        Kernel::Avx512Vnni
+    } else {
+        kernel
+    };
     if kind.is_integer() && kernel == Kernel::Avx512Vnni && !dim.is_multiple_of(4) {
         return Kernel::Avx2.resolve();
     }
@@ -388,7 +394,7 @@ impl PreparedQuery {
             }
             match self.kernel {
                 Kernel::Scalar => self.bytes[..count * dim].copy_from_slice(descriptors),
-                Kernel::Avx512Vnni => {
+                Kernel::Avx512Vnni | Kernel::Amx => {
                     // Group g, chunk k: 64 bytes = 16 lanes x 4 bytes, flipped by 0x80 (U8:
                     // x - 128 as i8; I8: x + 128 as u8). Padding lanes hold 0x80.
                     let chunks = dim / 4;
@@ -588,8 +594,8 @@ impl MatchScratch {
         let pairs = dim.div_ceil(2);
         // U8: a.b = acc + 128 sum(b); I8: a.b = acc - 128 sum(b); AVX2, NEON: a.b = acc.
         let sum_factor = match self.kernel {
-            Kernel::Avx512Vnni if signed => 256,
-            Kernel::Avx512Vnni => -256,
+            Kernel::Avx512Vnni | Kernel::Amx if signed => 256,
+            Kernel::Avx512Vnni | Kernel::Amx => -256,
             _ => 0,
         };
         let tile_bytes = TILE * self.kind.row_bytes(dim);

@@ -13,13 +13,17 @@ use super::simd::Kernel;
 /// of `kernel` uses, on the calling thread: `vpdpbusd zmm` (64 per instruction) for
 /// AVX-512 VNNI, `vpmaddwd ymm` + `vpaddd ymm` (16 per pair) for AVX2, `udot v.4s` (16 per
 /// instruction) for NEON dot product, `umull` + `uadalp` (8 per pair) for NEON, and a scalar
-/// i32 multiply-add chain for `Scalar` (nominal only). Takes about 0.1 s.
+/// i32 multiply-add chain for `Scalar` (nominal only); `tdpbusd` (16,384 per instruction) for
+/// AMX. Takes about 0.1 s.
 pub fn peak_madd_rate(kernel: Kernel) -> f64 {
     let kernel = kernel.resolve();
     measure_rate(|iterations| match kernel {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the kernel is supported (resolved above).
         Kernel::Avx512Vnni => unsafe { x86::peak_vpdpbusd(iterations) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the kernel is supported (resolved above): the process has the tile state.
+        Kernel::Amx => unsafe { super::simd::peak_tdpbusd(iterations) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the kernel is supported (resolved above).
         Kernel::Avx2 => unsafe { x86::peak_vpmaddwd(iterations) },
@@ -41,7 +45,7 @@ pub fn peak_fma_rate(kernel: Kernel) -> f64 {
     measure_rate(|iterations| match kernel {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the kernel is supported (resolved above).
-        Kernel::Avx512Vnni => unsafe { x86::peak_fma512(iterations) },
+        Kernel::Avx512Vnni | Kernel::Amx => unsafe { x86::peak_fma512(iterations) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the kernel is supported (resolved above).
         Kernel::Avx2 => unsafe { x86::peak_fma256(iterations) },

@@ -42,6 +42,11 @@ pub enum Kernel {
     /// x86-64 AVX-512 F/BW/VL + VNNI: `vpdpbusd` (u8 x i8 -> i32) for integer descriptors,
     /// 512-bit FMA for floats.
     Avx512Vnni,
+    /// x86-64 AMX-INT8 (Sapphire Rapids and later), with the operating system's permission
+    /// for the tile state: `tdpbusd`/`tdpbsud` (16 x 16 x 64 multiply-adds each) for integer
+    /// descriptors of `dim % 64 == 0`, the tiles' last `count % 16` rows and everything else
+    /// as [`Kernel::Avx512Vnni`].
+    Amx,
     /// aarch64 NEON (Armv8.0, every aarch64 core): `umull`/`smull` + `uadalp`/`sadalp` for
     /// integer descriptors, 128-bit FMA (`fmla`) for floats.
     Neon,
@@ -52,7 +57,8 @@ pub enum Kernel {
 
 impl Kernel {
     /// Every kernel: `Scalar`, then each architecture's chain, most portable first.
-    pub const ALL: [Kernel; 5] = [Kernel::Scalar, Kernel::Avx2, Kernel::Avx512Vnni, Kernel::Neon, Kernel::NeonDotprod];
+    pub const ALL: [Kernel; 6] =
+        [Kernel::Scalar, Kernel::Avx2, Kernel::Avx512Vnni, Kernel::Amx, Kernel::Neon, Kernel::NeonDotprod];
 
     /// The fastest kernel this CPU supports, detected once per process. Setting the
     /// environment variable `SEMLOC_FORCE_SCALAR=1` forces [`Kernel::Scalar`].
@@ -72,6 +78,7 @@ impl Kernel {
             Kernel::Scalar => true,
             Kernel::Avx2 => has_avx2(),
             Kernel::Avx512Vnni => has_avx512_vnni(),
+            Kernel::Amx => has_amx(),
             Kernel::Neon => has_neon(),
             Kernel::NeonDotprod => has_neon_dotprod(),
         }
@@ -83,6 +90,7 @@ impl Kernel {
             Kernel::Scalar => None,
             Kernel::Avx2 | Kernel::Neon => Some(Kernel::Scalar),
             Kernel::Avx512Vnni => Some(Kernel::Avx2),
+            Kernel::Amx => Some(Kernel::Avx512Vnni),
             Kernel::NeonDotprod => Some(Kernel::Neon),
         }
     }
@@ -102,13 +110,14 @@ impl Kernel {
         Kernel::ALL.into_iter().filter(|k| k.is_supported())
     }
 
-    /// Short lowercase name for reports ("scalar", "avx2", "avx512vnni", "neon",
+    /// Short lowercase name for reports ("scalar", "avx2", "avx512vnni", "amx", "neon",
     /// "neondotprod").
     pub fn name(self) -> &'static str {
         match self {
             Kernel::Scalar => "scalar",
             Kernel::Avx2 => "avx2",
             Kernel::Avx512Vnni => "avx512vnni",
+            Kernel::Amx => "amx",
             Kernel::Neon => "neon",
             Kernel::NeonDotprod => "neondotprod",
         }
@@ -138,6 +147,21 @@ fn has_avx512_vnni() -> bool {
 fn has_avx512_vnni() -> bool {
     false
 }
+
+#[cfg(target_arch = "x86_64")]
+fn has_amx() -> bool {
+    has_avx512_vnni() && amx::is_available()
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn has_amx() -> bool {
+    false
+}
+
+#[cfg(target_arch = "x86_64")]
+mod amx;
+#[cfg(all(target_arch = "x86_64", feature = "tools"))]
+pub(crate) use amx::peak_tdpbusd;
 
 // The aarch64 kernels read the map's little-endian floats as native ones: big-endian
 // aarch64 runs the scalar path.
@@ -176,7 +200,7 @@ pub(crate) const fn match_lanes(kernel: Kernel) -> usize {
         Kernel::Scalar => 1,
         Kernel::Neon | Kernel::NeonDotprod => 4,
         Kernel::Avx2 => 8,
-        Kernel::Avx512Vnni => 16,
+        Kernel::Avx512Vnni | Kernel::Amx => 16,
     }
 }
 
@@ -242,7 +266,7 @@ pub(crate) fn row_corrections(kernel: Kernel, rows: &[u8], dim: usize, signed: b
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the resolved kernel is supported by this CPU (AVX-512 F/BW/VL); `rows`
         // holds `out.len()` rows of `dim` bytes (asserted above).
-        Kernel::Avx512Vnni => unsafe { x86::avx512_row_corrections(rows, dim, signed, sum_factor, out) },
+        Kernel::Avx512Vnni | Kernel::Amx => unsafe { x86::avx512_row_corrections(rows, dim, signed, sum_factor, out) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 is supported (resolved); lengths asserted above.
         Kernel::Avx2 => unsafe { x86::avx2_row_corrections(rows, dim, signed, sum_factor, out) },
@@ -306,6 +330,31 @@ pub(crate) fn int_tile(
             unsafe { x86::vnni_tile(query_bytes, groups, chunks, dim, tile, best) }
         }
         #[cfg(target_arch = "x86_64")]
+        Kernel::Amx => {
+            assert!(dim > 0 && dim.is_multiple_of(64));
+            let chunks = dim / 4;
+            assert!(query_bytes.len() >= groups * chunks * 64);
+            assert!(tile.raw_rows.len() >= tile.count * dim);
+            // SAFETY: AMX is available (the kernel is supported: asserted above), so are
+            // AVX-512 F/BW (`has_amx` requires them); `dim % 64 == 0` and every slice is at
+            // least as long as the kernel reads (asserted above, see `amx::amx_tile`).
+            let done = unsafe { amx::amx_tile(query_bytes, groups, dim, tile, best) };
+            if done < tile.count {
+                let rest = IntTile {
+                    raw_rows: &tile.raw_rows[done * dim..],
+                    i16_rows: &[],
+                    count: tile.count - done,
+                    corrections: &tile.corrections[done..],
+                    first_index: tile.first_index + done as u32,
+                    db_signed: tile.db_signed,
+                    prefetch: &[],
+                };
+                // SAFETY: as for `Kernel::Avx512Vnni` (AMX implies its features), on the
+                // tile's remaining rows.
+                unsafe { x86::vnni_tile(query_bytes, groups, chunks, dim, &rest, best) }
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
         Kernel::Avx2 => {
             let pairs = dim.div_ceil(2);
             assert!(query_i16.len() >= groups * pairs * 16);
@@ -357,7 +406,9 @@ pub(crate) fn f32_tile(
         Kernel::Scalar => unreachable!("the scalar path does not use f32_tile"),
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has the features (asserted above); lengths asserted above.
-        Kernel::Avx512Vnni => unsafe { x86::avx512_f32_tile(query, groups, dim, rows, count, first_index, best) },
+        Kernel::Avx512Vnni | Kernel::Amx => unsafe {
+            x86::avx512_f32_tile(query, groups, dim, rows, count, first_index, best)
+        },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX2 + FMA (asserted above); lengths asserted above.
         Kernel::Avx2 => unsafe { x86::avx2_f32_tile(query, groups, dim, rows, count, first_index, best) },
@@ -397,7 +448,7 @@ pub(crate) fn dot_rows(
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX-512 F present (asserted above); lengths asserted above; x86-64 is
         // little-endian so the `F32` bytes are native f32.
-        Kernel::Avx512Vnni => unsafe { x86::avx512_dot_rows(query, rows, dim, out) },
+        Kernel::Avx512Vnni | Kernel::Amx => unsafe { x86::avx512_dot_rows(query, rows, dim, out) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 + FMA present (asserted above); lengths as above.
         Kernel::Avx2 => unsafe { x86::avx2_dot_rows(query, rows, dim, out) },

@@ -22,7 +22,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use semloc::map::Map;
-use semloc::matching::{DescriptorKind, peak_fma_rate, peak_madd_rate};
+use semloc::matching::{DescriptorKind, Kernel, peak_fma_rate, peak_madd_rate};
 use semloc::pipeline::{Localizer, LocalizerConfig};
 use serde_json::{Value, json};
 
@@ -225,6 +225,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     // Machine limits, measured in this run (after the memory reading: their buffers would count).
     let kernel = kernel.context("no localizer was built")?;
     let madd_peak = peak_madd_rate(kernel);
+    // AMX's peak is a matrix unit's; VNNI's, the vector units' the rest of the work shares.
+    let vnni_peak = (kernel == Kernel::Amx).then(|| peak_madd_rate(Kernel::Avx512Vnni));
     let fma_peak = peak_fma_rate(kernel);
     let bandwidth = read_bandwidth(256 << 20);
     let matching_peak = if map.descriptor_kind() == DescriptorKind::F16 { fma_peak } else { madd_peak };
@@ -233,6 +235,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
         let r = v["retrieval_fma_per_s"].as_f64().unwrap_or(0.0);
         let b = v["retrieval_bytes_per_s"].as_f64().unwrap_or(0.0);
         v["matching_fraction_of_peak"] = json!(m / matching_peak);
+        if let Some(vnni) = vnni_peak.filter(|_| map.descriptor_kind() != DescriptorKind::F16) {
+            v["matching_fraction_of_vpdpbusd_peak"] = json!(m / vnni);
+        }
         v["retrieval_fraction_of_fma_peak"] = json!(r / fma_peak);
         v["retrieval_fraction_of_read_bandwidth"] = json!(b / bandwidth);
     }
@@ -263,6 +268,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         "worst_case": object(worst_cases),
         "limits": {
             "peak_madd_per_s_per_core": madd_peak,
+            "peak_vpdpbusd_madd_per_s_per_core": vnni_peak,
             "peak_fma_per_s_per_core": fma_peak,
             "read_bytes_per_s_per_core": bandwidth,
         },
