@@ -5,8 +5,9 @@
 //! Residuals in semloc's refinement are in the normalized image plane (pixels divided by
 //! the focal length), so scales here are in those units too.
 
-/// A robust loss on squared residual norms.
-pub trait RobustLoss {
+/// A robust loss on squared residual norms. `Sync`: a refinement may evaluate it on two
+/// threads at once.
+pub trait RobustLoss: Sync {
     /// Cost of a residual with squared norm `r2` (`r2 >= 0`).
     fn loss(&self, r2: f64) -> f64;
     /// `d loss / d r2`: the IRLS weight of that residual.

@@ -14,11 +14,14 @@
 //! origin is kilometres away. The 6x6 normal equations live on the stack (nalgebra
 //! `Matrix6` and its Cholesky): no allocation.
 
+use std::sync::Mutex;
+
 use glam::{DMat3, DQuat, DVec2, DVec3};
 use nalgebra::{Matrix6, Vector6};
 
 use super::loss::RobustLoss;
 use super::pose::Pose;
+use crate::sys::workers::Workers;
 
 /// Options of [`refine_pose`].
 #[derive(Clone, Copy, Debug)]
@@ -146,12 +149,50 @@ pub fn refine_pose_on<L: RobustLoss>(
 ) -> (Pose, RefineSummary) {
     let n = image_points.len().min(world_points.len());
     let problem = Problem { image_points: &image_points[..n], world_points: &world_points[..n], weights, indices };
+    levenberg_marquardt(pose, &problem, loss, opts, &mut Summation::Whole)
+}
+
+/// How a refinement takes its sums over the correspondences.
+pub(crate) enum Summation<'w> {
+    /// One pass in index order (the public functions).
+    Whole,
+    /// Two fixed halves of the correspondences, added first + second: the same numbers
+    /// whether `workers` runs the halves at the same time or this thread runs them in turn,
+    /// so results do not depend on the thread count.
+    Halves(Option<&'w mut Workers>),
+}
+
+/// [`refine_pose_on`] with its sums taken as `summation` says.
+#[allow(clippy::too_many_arguments)] // `refine_pose_on`'s arguments and the summation
+pub(crate) fn refine_pose_summed<L: RobustLoss>(
+    pose: &Pose,
+    image_points: &[DVec2],
+    world_points: &[DVec3],
+    weights: Option<&[f64]>,
+    indices: Option<&[u32]>,
+    loss: &L,
+    opts: &RefineOptions,
+    summation: &mut Summation<'_>,
+) -> (Pose, RefineSummary) {
+    let n = image_points.len().min(world_points.len());
+    let problem = Problem { image_points: &image_points[..n], world_points: &world_points[..n], weights, indices };
+    levenberg_marquardt(pose, &problem, loss, opts, summation)
+}
+
+/// The damped Gauss-Newton loop of every refinement.
+fn levenberg_marquardt<L: RobustLoss>(
+    pose: &Pose,
+    problem: &Problem<'_>,
+    loss: &L,
+    opts: &RefineOptions,
+    summation: &mut Summation<'_>,
+) -> (Pose, RefineSummary) {
     let mut summary = RefineSummary::default();
     if !pose.is_finite() {
         return (*pose, summary);
     }
     let mut current = *pose;
-    let (mut cost, used) = problem.cost(&current, loss);
+    let (mut cost, used) = problem.summed_cost(&current, loss, summation);
     summary.initial_cost = cost;
     summary.final_cost = cost;
     summary.num_used = used;
@@ -159,7 +200,7 @@ pub fn refine_pose_on<L: RobustLoss>(
         return (current, summary);
     }
     let mut lambda = opts.initial_lambda;
-    let mut normal = problem.normal_equations(&current, loss);
+    let mut normal = problem.summed_normal_equations(&current, loss, summation);
     while summary.iterations < opts.max_iterations {
         summary.iterations += 1;
         let (h, g) = normal;
@@ -181,7 +222,7 @@ pub fn refine_pose_on<L: RobustLoss>(
         let step = -chol.solve(&g);
         let delta = [step[0], step[1], step[2], step[3], step[4], step[5]];
         let candidate = apply_update(&current, &delta);
-        let (new_cost, _) = problem.cost(&candidate, loss);
+        let (new_cost, _) = problem.summed_cost(&candidate, loss, summation);
         if new_cost.is_finite() && new_cost < cost {
             current = candidate;
             cost = new_cost;
@@ -191,7 +232,7 @@ pub fn refine_pose_on<L: RobustLoss>(
                 summary.converged = true;
                 break;
             }
-            normal = problem.normal_equations(&current, loss);
+            normal = problem.summed_normal_equations(&current, loss, summation);
         } else {
             lambda *= 10.0;
             if lambda > 1e12 || step.norm() < opts.step_tolerance {
@@ -204,6 +245,7 @@ pub fn refine_pose_on<L: RobustLoss>(
     (current, summary)
 }
 
+#[derive(Clone, Copy)]
 struct Problem<'a> {
     image_points: &'a [DVec2],
     world_points: &'a [DVec3],
@@ -211,7 +253,94 @@ struct Problem<'a> {
     indices: Option<&'a [u32]>,
 }
 
-impl Problem<'_> {
+/// Problems of at least this many correspondences have their halves summed on two
+/// workers. A job costs the caller a round trip to the other worker (about 1 us while it
+/// polls, 100-200 us once it sleeps, see `sys::workers`) and each half's results through a
+/// lock; a half of 2,048 correspondences takes about 100 us. Smaller problems sum both
+/// halves on the calling thread (the same numbers).
+const PARALLEL_MIN_CORRESPONDENCES: usize = 4096;
+
+impl<'a> Problem<'a> {
+    /// Correspondences the problem iterates over (before skipping unusable ones).
+    fn len(&self) -> usize {
+        self.indices.map_or(self.image_points.len(), <[u32]>::len)
+    }
+
+    /// The problem's correspondences in two halves (of its index list, or of its points).
+    fn halves(&self) -> [Problem<'a>; 2] {
+        match self.indices {
+            Some(indices) => {
+                let (first, second) = indices.split_at(indices.len() / 2);
+                [Problem { indices: Some(first), ..*self }, Problem { indices: Some(second), ..*self }]
+            }
+            None => {
+                let mid = self.image_points.len() / 2;
+                let (images, worlds) = (self.image_points.split_at(mid), self.world_points.split_at(mid));
+                // Weights shorter than the points weigh the rest zero, in either half.
+                let weights = self.weights.map(|w| w.split_at(mid.min(w.len())));
+                [
+                    Problem {
+                        image_points: images.0,
+                        world_points: worlds.0,
+                        weights: weights.map(|w| w.0),
+                        indices: None,
+                    },
+                    Problem {
+                        image_points: images.1,
+                        world_points: worlds.1,
+                        weights: weights.map(|w| w.1),
+                        indices: None,
+                    },
+                ]
+            }
+        }
+    }
+
+    /// `f` of both halves: on the two workers when there are, else one after the other.
+    fn on_halves<T: Send>(&self, summation: &mut Summation<'_>, f: impl Fn(&Problem<'_>) -> T + Sync) -> [T; 2] {
+        let halves = self.halves();
+        let mut results: [Mutex<Option<T>>; 2] = [Mutex::new(None), Mutex::new(None)];
+        if let Summation::Halves(Some(workers)) = summation
+            && self.len() >= PARALLEL_MIN_CORRESPONDENCES
+        {
+            workers.run(&|member| {
+                if let (Some(half), Some(slot)) = (halves.get(member), results.get(member)) {
+                    let value = f(half);
+                    if let Ok(mut slot) = slot.lock() {
+                        *slot = Some(value);
+                    }
+                }
+            });
+        }
+        // A half no worker ran (one thread, or a team of one) runs here.
+        let [first, second] = &mut results;
+        let take = |slot: &mut Mutex<Option<T>>, half: &Problem<'_>| {
+            slot.get_mut().ok().and_then(Option::take).unwrap_or_else(|| f(half))
+        };
+        [take(first, &halves[0]), take(second, &halves[1])]
+    }
+
+    fn summed_cost<L: RobustLoss>(&self, pose: &Pose, loss: &L, summation: &mut Summation<'_>) -> (f64, u32) {
+        if let Summation::Whole = summation {
+            return self.cost(pose, loss);
+        }
+        let [(a, used_a), (b, used_b)] = self.on_halves(summation, |half| half.cost(pose, loss));
+        (a + b, used_a + used_b)
+    }
+
+    fn summed_normal_equations<L: RobustLoss>(
+        &self,
+        pose: &Pose,
+        loss: &L,
+        summation: &mut Summation<'_>,
+    ) -> (Matrix6<f64>, Vector6<f64>) {
+        if let Summation::Whole = summation {
+            return self.normal_equations(pose, loss);
+        }
+        let [(h_a, g_a), (h_b, g_b)] = self.on_halves(summation, |half| half.normal_equations(pose, loss));
+        (h_a + h_b, g_a + g_b)
+    }
+
     /// Calls `f(index, weight)` for each usable correspondence.
     #[inline]
     fn for_each(&self, mut f: impl FnMut(usize, f64)) {
@@ -350,5 +479,39 @@ mod tests {
         assert!(refined.rotation_error_deg(&truth) < 1e-8 && refined.position_error(&truth) < 1e-8);
         let (refined, _) = refine_pose(&start, &image, &world, None, &CauchyLoss::new(0.01), &RefineOptions::default());
         assert!(refined.position_error(&truth) < 1e-8);
+    }
+
+    #[test]
+    fn halves_give_one_result_at_any_thread_count() {
+        let mut rng = SplitMix64::new(33);
+        let truth = Pose::new(DQuat::from_rotation_x(-0.2), DVec3::new(-0.4, 0.3, 2.0));
+        let (mut image, mut world) = (Vec::new(), Vec::new());
+        // Both problems (all points, and two thirds of them by index) are large enough for
+        // the two workers.
+        for _ in 0..3 * PARALLEL_MIN_CORRESPONDENCES / 2 + 1 {
+            let cam = DVec3::new(rng.normal() * 2.0, rng.normal(), 4.0 + 6.0 * rng.next_f64());
+            world.push(truth.inverse().transform(cam));
+            // Noise, so that the sums' rounding matters.
+            image.push(DVec2::new(cam.x / cam.z + 1e-3 * rng.normal(), cam.y / cam.z + 1e-3 * rng.normal()));
+        }
+        let weights: Vec<f64> = (0..world.len()).map(|_| rng.next_f64()).collect();
+        let indices: Vec<u32> = (0..world.len() as u32).filter(|i| i % 3 != 1).collect();
+        assert!(indices.len() >= PARALLEL_MIN_CORRESPONDENCES);
+        let start = apply_update(&truth, &[0.01, 0.02, -0.01, 0.05, 0.1, -0.1]);
+        let loss = CauchyLoss::new(0.002);
+        let options = RefineOptions::default();
+        let mut workers = Workers::new(2, "refine-test").unwrap();
+        for (weights, indices) in [(None, None), (Some(&weights[..]), Some(&indices[..]))] {
+            let run = |summation: &mut Summation<'_>| {
+                refine_pose_summed(&start, &image, &world, weights, indices, &loss, &options, summation)
+            };
+            let (serial, serial_summary) = run(&mut Summation::Halves(None));
+            let (parallel, parallel_summary) = run(&mut Summation::Halves(Some(&mut workers)));
+            assert_eq!(serial, parallel, "the halves on one thread and on two");
+            assert_eq!(serial_summary, parallel_summary);
+            let (whole, _) = run(&mut Summation::Whole);
+            assert!(whole.position_error(&serial) < 1e-9 && whole.rotation_error_deg(&serial) < 1e-7);
+            assert!(serial.position_error(&truth) < 0.05, "{}", serial.position_error(&truth));
+        }
     }
 }

@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use crate::geometry::refine::{RefineOptions, refine_pose_on};
+use crate::geometry::refine::{RefineOptions, Summation, refine_pose_summed};
 use crate::geometry::{Camera, CauchyLoss, Pose, pose_covariance};
 use crate::map::Map;
 use crate::pipeline::config::{LocalizerConfig, Mode};
@@ -16,6 +16,7 @@ use crate::pipeline::result::Localization;
 use crate::ransac::{AbsolutePoseRansac, PoseEstimate, RansacOptions, StopReason};
 use crate::rng::SplitMix64;
 use crate::semantics::{LabelView, score_pose};
+use crate::sys::workers::Workers;
 
 /// What judging a final pose reads besides the pool.
 pub(super) struct AssessInputs<'a, D: AsRef<[u8]>> {
@@ -126,7 +127,9 @@ impl FinalStage {
 
     /// The final pose (local frame) from the pooled correspondences, if RANSAC finds one
     /// with at least `config.min_inliers` inliers; fills the RANSAC statistics and the
-    /// final stages' times of `out`. `focal_px` converts the pixel thresholds.
+    /// final stages' times of `out`. `focal_px` converts the pixel thresholds. The
+    /// refinements' sums over the pool are taken in two halves, on `workers` when given
+    /// (the same pose at any thread count).
     pub(super) fn estimate(
         &mut self,
         config: &LocalizerConfig,
@@ -134,13 +137,14 @@ impl FinalStage {
         focal_px: f64,
         deadline: Option<Instant>,
         out: &mut Localization,
+        mut workers: Option<&mut Workers>,
     ) -> Option<Pose> {
         let t = Instant::now();
-        let estimate = self.weighted_ransac(config, pool, focal_px, deadline);
+        let estimate = self.weighted_ransac(config, pool, focal_px, deadline, workers.as_deref_mut());
         out.timings.final_ransac_us = micros(t);
         let estimate = estimate?;
         let t = Instant::now();
-        let refined = self.refine(config, pool, focal_px, &estimate.pose);
+        let refined = self.refine(config, pool, focal_px, &estimate.pose, workers);
         out.timings.refinement_us = micros(t);
         let stats = estimate.stats;
         out.inliers = stats.num_inliers;
@@ -158,6 +162,7 @@ impl FinalStage {
         pool: &Pool,
         focal_px: f64,
         deadline: Option<Instant>,
+        workers: Option<&mut Workers>,
     ) -> Option<PoseEstimate> {
         let opts = RansacOptions {
             seed: SplitMix64::for_stream(config.seed, u64::MAX).next_u64(),
@@ -166,13 +171,20 @@ impl FinalStage {
             ..config.final_ransac
         };
         let weights = (config.mode == Mode::Semantic).then_some(&pool.weights[..]);
-        self.ransac.estimate(&pool.image_points, &pool.world_points, weights, focal_px, &opts).ok()
+        self.ransac.estimate_in_halves(&pool.image_points, &pool.world_points, weights, focal_px, &opts, workers).ok()
     }
 
     /// Refinement on the inliers with a Cauchy loss at `config.refinement_loss_px`, as
     /// RANSAC's own final refinement but timed on its own. A match pooled through several
     /// candidates adds no information: each distinct (keypoint, map point) counts once.
-    fn refine(&mut self, config: &LocalizerConfig, pool: &Pool, focal_px: f64, pose: &Pose) -> Pose {
+    fn refine(
+        &mut self,
+        config: &LocalizerConfig,
+        pool: &Pool,
+        focal_px: f64,
+        pose: &Pose,
+        workers: Option<&mut Workers>,
+    ) -> Pose {
         self.inliers.clear();
         let flags = self.ransac.inliers().iter().enumerate();
         self.inliers.extend(flags.filter(|(_, inlier)| **inlier).map(|(i, _)| i as u32));
@@ -181,7 +193,7 @@ impl FinalStage {
         self.inliers.dedup_by_key(|i| pairs[*i as usize]);
         let threshold = config.refinement_loss_px / focal_px;
         let options = RefineOptions::default().max_iterations(config.final_ransac.final_iterations);
-        let (refined, _) = refine_pose_on(
+        let (refined, _) = refine_pose_summed(
             pose,
             &pool.image_points,
             &pool.world_points,
@@ -189,6 +201,7 @@ impl FinalStage {
             Some(&self.inliers),
             &CauchyLoss::new(threshold),
             &options,
+            &mut Summation::Halves(workers),
         );
         refined
     }

@@ -290,7 +290,9 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Localizer<D, M> {
         out.timings.pooling_us = micros(t);
 
         let focal = query.camera.mean_focal();
-        if let Some(refined) = self.final_stage.estimate(&self.config, &self.pool_stage, focal, deadline, &mut out) {
+        if let Some(refined) =
+            self.final_stage.estimate(&self.config, &self.pool_stage, focal, deadline, &mut out, self.pool.as_mut())
+        {
             let t = Instant::now();
             self.per_candidate.temporary_poses(count, &mut self.temporary_poses);
             let inputs = AssessInputs {

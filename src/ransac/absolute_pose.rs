@@ -12,7 +12,8 @@ use super::sampler::{AliasSampler, SamplerError};
 use crate::geometry::loss::CauchyLoss;
 use crate::geometry::p3p::p3p;
 use crate::geometry::pose::Pose;
-use crate::geometry::refine::{RefineOptions, refine_pose_on};
+use crate::geometry::refine::{RefineOptions, Summation, refine_pose_summed};
+use crate::sys::workers::Workers;
 
 /// The result of [`AbsolutePoseRansac::estimate`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -79,6 +80,34 @@ impl AbsolutePoseRansac {
         focal_px: f64,
         opts: &RansacOptions,
     ) -> Result<PoseEstimate, RansacError> {
+        self.estimate_summed(image_points, world_points, weights, focal_px, opts, Summation::Whole)
+    }
+
+    /// [`AbsolutePoseRansac::estimate`] with the local optimizations' and the final
+    /// refinement's sums in two fixed halves, on `workers` when given: the same result at
+    /// any thread count, and about half the refinement time on two workers. The localizer's
+    /// final RANSAC runs so, on a pool of up to tens of thousands of matches.
+    pub(crate) fn estimate_in_halves(
+        &mut self,
+        image_points: &[DVec2],
+        world_points: &[DVec3],
+        weights: Option<&[f64]>,
+        focal_px: f64,
+        opts: &RansacOptions,
+        workers: Option<&mut Workers>,
+    ) -> Result<PoseEstimate, RansacError> {
+        self.estimate_summed(image_points, world_points, weights, focal_px, opts, Summation::Halves(workers))
+    }
+
+    fn estimate_summed(
+        &mut self,
+        image_points: &[DVec2],
+        world_points: &[DVec3],
+        weights: Option<&[f64]>,
+        focal_px: f64,
+        opts: &RansacOptions,
+        summation: Summation<'_>,
+    ) -> Result<PoseEstimate, RansacError> {
         self.inliers.clear();
         let n = image_points.len();
         if world_points.len() != n {
@@ -117,6 +146,7 @@ impl AbsolutePoseRansac {
             // LO only has to improve the consensus set, not reach machine precision.
             lo_options: RefineOptions::default().max_iterations(opts.lo_iterations).step_tolerance(1e-7),
             final_options: RefineOptions::default().max_iterations(opts.final_iterations).step_tolerance(1e-9),
+            summation,
         };
         let (model, stats) =
             lo_ransac::run(&mut estimator, &self.sampler, &mut self.consensus, threshold * threshold, opts)?;
@@ -146,16 +176,17 @@ impl PoseModel {
     }
 }
 
-struct PoseEstimator<'a> {
+struct PoseEstimator<'a, 'w> {
     image_points: &'a [DVec2],
     world_points: &'a [DVec3],
     bearings: &'a [DVec3],
     threshold: f64,
     lo_options: RefineOptions,
     final_options: RefineOptions,
+    summation: Summation<'w>,
 }
 
-impl Estimator for PoseEstimator<'_> {
+impl Estimator for PoseEstimator<'_, '_> {
     type Model = PoseModel;
     const SAMPLE_SIZE: usize = 3;
 
@@ -198,8 +229,16 @@ impl Estimator for PoseEstimator<'_> {
             RefineStage::Final => &self.final_options,
         };
         let loss = CauchyLoss::new(self.threshold);
-        let (pose, summary) =
-            refine_pose_on(&model.pose, self.image_points, self.world_points, None, Some(inliers), &loss, options);
+        let (pose, summary) = refine_pose_summed(
+            &model.pose,
+            self.image_points,
+            self.world_points,
+            None,
+            Some(inliers),
+            &loss,
+            options,
+            &mut self.summation,
+        );
         (summary.num_used >= 3 && pose.is_finite()).then(|| PoseModel::new(pose))
     }
 }

@@ -153,7 +153,7 @@ pub fn visit_visible_points(
             let x = p.position();
             let d_min = p.d_min.get();
             let d_max = p.d_max.get();
-            if !crate::semantics::passes_eq1(x, p.view_dir(), d_min, d_max, p.theta.get().cos(), centre) {
+            if !crate::semantics::passes_eq1(x, p.view_dir(), d_min, d_max, p.theta.get(), centre) {
                 continue;
             }
             let x_cam = rotation * x + translation;

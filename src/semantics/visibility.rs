@@ -83,17 +83,18 @@ impl VisibilityStats {
 /// Eq. (1) on single-precision map values: is the point at `point` with the given
 /// statistics visible from a camera centred at `camera_center` (same frame)?
 ///
-/// `cos_theta` is `cos(theta)` (precomputed by callers that test many points; for
-/// `theta >= pi` every direction passes). Bounds are strict, as in the paper.
+/// `theta` is the point's angle in radians (for `theta >= pi` every direction passes); its
+/// cosine is taken only for points within the distance bounds, which most points of a
+/// scoring walk are not. Bounds are strict, as in the paper.
 #[inline]
-pub fn passes_eq1(point: Vec3, view_dir: Vec3, d_min: f32, d_max: f32, cos_theta: f32, camera_center: Vec3) -> bool {
+pub fn passes_eq1(point: Vec3, view_dir: Vec3, d_min: f32, d_max: f32, theta: f32, camera_center: Vec3) -> bool {
     let v = camera_center - point;
     let d2 = v.length_squared();
     if !(d2 > d_min * d_min && d2 < d_max * d_max) {
         return false;
     }
     // angle(v, v_m) < theta  <=>  v.v_m > |v| cos(theta)  (v_m is unit)
-    v.dot(view_dir) > d2.sqrt() * cos_theta
+    v.dot(view_dir) > d2.sqrt() * theta.cos()
 }
 
 #[cfg(test)]
@@ -121,10 +122,10 @@ mod tests {
     #[test]
     fn eq1_accepts_similar_views_only() {
         let (p, dir) = (Vec3::ZERO, Vec3::X);
-        let cos = 0.3f32.cos();
-        assert!(passes_eq1(p, dir, 5.0, 20.0, cos, Vec3::new(10.0, 1.0, 0.0)));
-        assert!(!passes_eq1(p, dir, 5.0, 20.0, cos, Vec3::new(2.0, 0.0, 0.0)), "too close");
-        assert!(!passes_eq1(p, dir, 5.0, 20.0, cos, Vec3::new(30.0, 0.0, 0.0)), "too far");
-        assert!(!passes_eq1(p, dir, 5.0, 20.0, cos, Vec3::new(0.0, 10.0, 0.0)), "wrong side");
+        let theta = 0.3f32;
+        assert!(passes_eq1(p, dir, 5.0, 20.0, theta, Vec3::new(10.0, 1.0, 0.0)));
+        assert!(!passes_eq1(p, dir, 5.0, 20.0, theta, Vec3::new(2.0, 0.0, 0.0)), "too close");
+        assert!(!passes_eq1(p, dir, 5.0, 20.0, theta, Vec3::new(30.0, 0.0, 0.0)), "too far");
+        assert!(!passes_eq1(p, dir, 5.0, 20.0, theta, Vec3::new(0.0, 10.0, 0.0)), "wrong side");
     }
 }

@@ -61,12 +61,20 @@ impl Kernel {
         [Kernel::Scalar, Kernel::Avx2, Kernel::Avx512Vnni, Kernel::Amx, Kernel::Neon, Kernel::NeonDotprod];
 
     /// The fastest kernel this CPU supports, detected once per process. Setting the
-    /// environment variable `SEMLOC_FORCE_SCALAR=1` forces [`Kernel::Scalar`].
+    /// environment variable `SEMLOC_FORCE_SCALAR=1` forces [`Kernel::Scalar`];
+    /// `SEMLOC_KERNEL=NAME` (a [`Kernel::name`]) caps the choice at that kernel, resolved
+    /// down its chain if the CPU lacks it (`SEMLOC_KERNEL=avx512vnni` keeps a process off
+    /// AMX, for example when its signal stacks cannot hold the tile state). An unknown name
+    /// is ignored.
     pub fn detect() -> Kernel {
         static DETECTED: OnceLock<Kernel> = OnceLock::new();
         *DETECTED.get_or_init(|| {
             if std::env::var_os("SEMLOC_FORCE_SCALAR").is_some_and(|v| v == "1") {
                 return Kernel::Scalar;
+            }
+            let named = std::env::var("SEMLOC_KERNEL").ok();
+            if let Some(kernel) = Kernel::ALL.into_iter().find(|k| named.as_deref() == Some(k.name())) {
+                return kernel.resolve();
             }
             Kernel::ALL.into_iter().rev().find(|k| k.is_supported()).unwrap_or(Kernel::Scalar)
         })
@@ -262,10 +270,11 @@ pub(crate) struct IntTile<'a> {
 pub(crate) fn row_corrections(kernel: Kernel, rows: &[u8], dim: usize, signed: bool, sum_factor: i32, out: &mut [i32]) {
     assert!(rows.len() >= out.len() * dim);
     assert!(dim <= 8192, "i32 sums need dim <= 8192");
+    assert!(sum_factor.abs() <= 256, "the VNNI flips need |sum_factor| <= 256");
     match kernel.resolve() {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the resolved kernel is supported by this CPU (AVX-512 F/BW/VL); `rows`
-        // holds `out.len()` rows of `dim` bytes (asserted above).
+        // SAFETY: the resolved kernel is supported by this CPU (AVX-512 F/BW/VL/VNNI);
+        // `rows` holds `out.len()` rows of `dim` bytes, `|sum_factor| <= 256` (asserted above).
         Kernel::Avx512Vnni | Kernel::Amx => unsafe { x86::avx512_row_corrections(rows, dim, signed, sum_factor, out) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 is supported (resolved); lengths asserted above.
@@ -710,8 +719,9 @@ mod x86 {
     }
 
     /// # Safety
-    /// AVX-512 F/BW/VL present; `rows.len() >= out.len() * dim`, `dim <= 8192`.
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    /// AVX-512 F/BW/VL/VNNI present; `rows.len() >= out.len() * dim`, `dim <= 8192`,
+    /// `|sum_factor| <= 256`.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
     pub(super) unsafe fn avx512_row_corrections(
         rows: &[u8],
         dim: usize,
@@ -719,11 +729,12 @@ mod x86 {
         sum_factor: i32,
         out: &mut [i32],
     ) {
-        let ones = _mm512_set1_epi16(1);
+        // c = |b|^2 + f sum(b) = sum b (b + f): one product per element. Each `b + f` fits
+        // i16 (|f| <= 256), each product and every row's sum fit i32 (dim <= 8192).
+        let factor = _mm512_set1_epi16(sum_factor as i16);
         for (i, c) in out.iter_mut().enumerate() {
             let row = &rows[i * dim..(i + 1) * dim];
-            let mut norm = _mm512_setzero_si512();
-            let mut sum = _mm512_setzero_si512();
+            let mut acc = _mm512_setzero_si512();
             let mut at = 0;
             while at < dim {
                 let n = (dim - at).min(32);
@@ -732,12 +743,11 @@ mod x86 {
                 // masked-off bytes do not fault.
                 let bytes = unsafe { _mm256_maskz_loadu_epi8(mask, row[at..].as_ptr().cast()) };
                 let wide = if signed { _mm512_cvtepi8_epi16(bytes) } else { _mm512_cvtepu8_epi16(bytes) };
-                // Pairs of squares <= 2 * 255^2 and sums fit i32 for dim <= 8192.
-                norm = _mm512_add_epi32(norm, _mm512_madd_epi16(wide, wide));
-                sum = _mm512_add_epi32(sum, _mm512_madd_epi16(wide, ones));
+                // Masked-off elements are zero in `wide`: their products are zero.
+                acc = _mm512_dpwssd_epi32(acc, wide, _mm512_add_epi16(wide, factor));
                 at += 32;
             }
-            *c = _mm512_reduce_add_epi32(norm) + sum_factor * _mm512_reduce_add_epi32(sum);
+            *c = _mm512_reduce_add_epi32(acc);
         }
     }
 

@@ -16,8 +16,34 @@
 
 use std::io;
 use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// How long a member that finished a job, and the caller waiting for the members, poll
+/// before sleeping on the condition variable. A sleeping thread on a virtual machine
+/// takes 100-200 us to wake (measured: a 100 us job on two members took 260 us a round),
+/// while the final stage's refinements publish jobs back to back and the next query's
+/// first job follows the final stage within a few hundred microseconds. Polling costs at
+/// most this much of an otherwise idle core per job.
+const SPIN: Duration = Duration::from_micros(200);
+
+/// Polls `done` until it holds or [`SPIN`] has passed; whether it held.
+fn spin_until(done: impl Fn() -> bool) -> bool {
+    let until = Instant::now() + SPIN;
+    loop {
+        for _ in 0..64 {
+            if done() {
+                return true;
+            }
+            std::hint::spin_loop();
+        }
+        if Instant::now() >= until {
+            return done();
+        }
+    }
+}
 
 /// The job every member runs, with its lifetime erased (see the module docs).
 #[derive(Clone, Copy)]
@@ -36,12 +62,20 @@ struct State {
     /// A worker's call of the current job panicked.
     panicked: bool,
     shutdown: bool,
+    /// Workers asleep on `start`, and whether the caller sleeps on `finished`: a notify is
+    /// a system call, skipped when nobody sleeps (the threads polled instead).
+    sleeping_workers: usize,
+    caller_sleeping: bool,
 }
 
 struct Shared {
     state: Mutex<State>,
     start: Condvar,
     finished: Condvar,
+    /// Copies of `State::generation` and `State::running`, written under the lock, read
+    /// by the polling threads (which then take the lock: the state stays authoritative).
+    published: AtomicU64,
+    pending: AtomicUsize,
 }
 
 impl Shared {
@@ -62,9 +96,19 @@ impl Workers {
     /// Starts `count - 1` threads named `{name}-1`, `{name}-2`, ... (`count` at least 1).
     pub fn new(count: usize, name: &str) -> io::Result<Self> {
         let shared = Arc::new(Shared {
-            state: Mutex::new(State { generation: 0, job: None, running: 0, panicked: false, shutdown: false }),
+            state: Mutex::new(State {
+                generation: 0,
+                job: None,
+                running: 0,
+                panicked: false,
+                shutdown: false,
+                sleeping_workers: 0,
+                caller_sleeping: false,
+            }),
             start: Condvar::new(),
             finished: Condvar::new(),
+            published: AtomicU64::new(0),
+            pending: AtomicUsize::new(0),
         });
         let mut threads = Vec::with_capacity(count.saturating_sub(1));
         for index in 1..count.max(1) {
@@ -91,8 +135,12 @@ impl Workers {
             state.running = self.threads.len();
             state.panicked = false;
             state.generation = state.generation.wrapping_add(1);
+            self.shared.pending.store(state.running, Ordering::Release);
+            self.shared.published.store(state.generation, Ordering::Release);
+            if state.sleeping_workers > 0 {
+                self.shared.start.notify_all();
+            }
         }
-        self.shared.start.notify_all();
         let wait = WaitForMembers(&self.shared);
         job(0);
         drop(wait);
@@ -107,9 +155,12 @@ struct WaitForMembers<'a>(&'a Shared);
 
 impl Drop for WaitForMembers<'_> {
     fn drop(&mut self) {
+        spin_until(|| self.0.pending.load(Ordering::Acquire) == 0);
         let mut state = self.0.lock();
         while state.running > 0 {
+            state.caller_sleeping = true;
             state = self.0.finished.wait(state).unwrap_or_else(PoisonError::into_inner);
+            state.caller_sleeping = false;
         }
         state.job = None;
     }
@@ -129,7 +180,9 @@ fn member(shared: &Shared, index: usize) {
                     seen = state.generation;
                     break state.job;
                 }
+                state.sleeping_workers += 1;
                 state = shared.start.wait(state).unwrap_or_else(PoisonError::into_inner);
+                state.sleeping_workers -= 1;
             }
         };
         let Some(Job(pointer)) = job else { continue };
@@ -138,12 +191,17 @@ fn member(shared: &Shared, index: usize) {
         // alive for the whole call.
         let job = unsafe { &*pointer };
         let ok = catch_unwind(AssertUnwindSafe(|| job(index))).is_ok();
-        let mut state = shared.lock();
-        state.panicked |= !ok;
-        state.running -= 1;
-        if state.running == 0 {
-            shared.finished.notify_all();
+        {
+            let mut state = shared.lock();
+            state.panicked |= !ok;
+            state.running -= 1;
+            shared.pending.store(state.running, Ordering::Release);
+            if state.running == 0 && state.caller_sleeping {
+                shared.finished.notify_all();
+            }
         }
+        // The next job usually follows soon: poll for it before sleeping (see `SPIN`).
+        spin_until(|| shared.published.load(Ordering::Acquire) != seen);
     }
 }
 
