@@ -30,7 +30,14 @@
  *   must not be used from two threads at once, and a handle must not be freed while another
  *   thread uses it. Every other function is thread-safe.
  *   semloc_localize does not allocate; a localizer's worker threads are started by
- *   semloc_localizer_new and stopped by semloc_localizer_free.
+ *   semloc_localizer_new and stopped by semloc_localizer_free. After each job a worker polls
+ *   for the next one for up to 200 us before it sleeps.
+ * - CPU features. The matcher picks its kernel once per process. On x86-64 Linux with AMX
+ *   (Sapphire Rapids and later) it asks the kernel for the AMX tile state
+ *   (arch_prctl(ARCH_REQ_XCOMP_PERM)); that enlarges signal frames by about 8 KiB, and Linux
+ *   refuses it when a thread's alternate signal stack is too small, in which case semloc
+ *   stays on AVX-512 VNNI. Setting SEMLOC_KERNEL=avx512vnni in the environment before the
+ *   first localizer keeps a process off AMX. Every kernel gives the same results.
  * - Frames. Poses are world-to-camera, COLMAP's x_cam = R * X + t, quaternions w first, in
  *   the map's world frame; keypoints are pixels with the centre of the top-left pixel at
  *   (0.5, 0.5).

@@ -14,14 +14,12 @@
 //! origin is kilometres away. The 6x6 normal equations live on the stack (nalgebra
 //! `Matrix6` and its Cholesky): no allocation.
 
-use std::sync::Mutex;
-
 use glam::{DMat3, DQuat, DVec2, DVec3};
 use nalgebra::{Matrix6, Vector6};
 
 use super::loss::RobustLoss;
 use super::pose::Pose;
-use crate::sys::workers::Workers;
+use crate::sys::workers::{Workers, both_halves};
 
 /// Options of [`refine_pose`].
 #[derive(Clone, Copy, Debug)]
@@ -255,10 +253,11 @@ struct Problem<'a> {
 
 /// Problems of at least this many correspondences have their halves summed on two
 /// workers. A job costs the caller a round trip to the other worker (about 1 us while it
-/// polls, 100-200 us once it sleeps, see `sys::workers`) and each half's results through a
-/// lock; a half of 2,048 correspondences takes about 100 us. Smaller problems sum both
-/// halves on the calling thread (the same numbers).
-const PARALLEL_MIN_CORRESPONDENCES: usize = 4096;
+/// polls, as it does between the final stage's jobs; 100-200 us once it sleeps, see
+/// `sys::workers`); a half of 512 correspondences takes about 25 us. Smaller problems sum
+/// both halves on the calling thread (the same numbers). On the city world 1,024 and 4,096
+/// gave the same p99 (`map-tools bench`, back to back) and 1,024 a lower p50.
+const PARALLEL_MIN_CORRESPONDENCES: usize = 1024;
 
 impl<'a> Problem<'a> {
     /// Correspondences the problem iterates over (before skipping unusable ones).
@@ -296,28 +295,15 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// `f` of both halves: on the two workers when there are, else one after the other.
+    /// `f` of both halves: on the two workers when there are (and the problem is large
+    /// enough to gain), else one after the other.
     fn on_halves<T: Send>(&self, summation: &mut Summation<'_>, f: impl Fn(&Problem<'_>) -> T + Sync) -> [T; 2] {
         let halves = self.halves();
-        let mut results: [Mutex<Option<T>>; 2] = [Mutex::new(None), Mutex::new(None)];
-        if let Summation::Halves(Some(workers)) = summation
-            && self.len() >= PARALLEL_MIN_CORRESPONDENCES
-        {
-            workers.run(&|member| {
-                if let (Some(half), Some(slot)) = (halves.get(member), results.get(member)) {
-                    let value = f(half);
-                    if let Ok(mut slot) = slot.lock() {
-                        *slot = Some(value);
-                    }
-                }
-            });
-        }
-        // A half no worker ran (one thread, or a team of one) runs here.
-        let [first, second] = &mut results;
-        let take = |slot: &mut Mutex<Option<T>>, half: &Problem<'_>| {
-            slot.get_mut().ok().and_then(Option::take).unwrap_or_else(|| f(half))
+        let workers = match summation {
+            Summation::Halves(Some(workers)) if self.len() >= PARALLEL_MIN_CORRESPONDENCES => Some(&mut **workers),
+            _ => None,
         };
-        [take(first, &halves[0]), take(second, &halves[1])]
+        both_halves(workers, |half| f(&halves[half]))
     }
 
     fn summed_cost<L: RobustLoss>(&self, pose: &Pose, loss: &L, summation: &mut Summation<'_>) -> (f64, u32) {

@@ -205,6 +205,28 @@ fn member(shared: &Shared, index: usize) {
     }
 }
 
+/// `[f(0), f(1)]`: on two members of `workers` at once when given (a team of two or more),
+/// else one after the other on this thread; the same values either way. Does not
+/// allocate.
+pub(crate) fn both_halves<T: Send>(workers: Option<&mut Workers>, f: impl Fn(usize) -> T + Sync) -> [T; 2] {
+    let mut results: [Mutex<Option<T>>; 2] = [Mutex::new(None), Mutex::new(None)];
+    if let Some(workers) = workers {
+        workers.run(&|member| {
+            if let Some(slot) = results.get(member) {
+                let value = f(member);
+                if let Ok(mut slot) = slot.lock() {
+                    *slot = Some(value);
+                }
+            }
+        });
+    }
+    // A half no member ran (no team, or a team of one) runs here.
+    let [first, second] = &mut results;
+    let take =
+        |slot: &mut Mutex<Option<T>>, half| slot.get_mut().ok().and_then(Option::take).unwrap_or_else(|| f(half));
+    [take(first, 0), take(second, 1)]
+}
+
 impl Drop for Workers {
     fn drop(&mut self) {
         self.shared.lock().shutdown = true;

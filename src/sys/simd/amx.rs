@@ -132,19 +132,18 @@ pub(super) unsafe fn amx_tile(
             // of `acc`.
             unsafe { block(a, q, dim, tile.db_signed, &mut acc) };
             for t in 0..tiles {
-                let db_tile = j + t * ROWS;
-                for g in 0..2 {
-                    let results = &acc.0[(2 * t + g) * ROWS * 16..][..ROWS * 16];
-                    for d in 0..ROWS {
-                        let row = db_tile + d;
-                        let dots = load(results, d * 16);
-                        let c = _mm512_set1_epi32(tile.corrections[row]);
+                for d in 0..ROWS {
+                    let row = j + t * ROWS + d;
+                    // Shared by both groups; each group still sees the rows in order.
+                    let c = _mm512_set1_epi32(tile.corrections[row]);
+                    let index = _mm512_set1_epi32((tile.first_index as usize + row) as i32);
+                    for g in 0..2 {
+                        let dots = load(&acc.0, (2 * t + g) * ROWS * 16 + d * 16);
                         let s = _mm512_sub_epi32(_mm512_add_epi32(dots, dots), c);
                         let better = _mm512_cmpgt_epi32_mask(s, b1[g]);
                         b2[g] = _mm512_max_epi32(b2[g], _mm512_min_epi32(b1[g], s));
                         b1[g] = _mm512_max_epi32(b1[g], s);
-                        let index = (tile.first_index as usize + row) as i32;
-                        i1[g] = _mm512_mask_mov_epi32(i1[g], better, _mm512_set1_epi32(index));
+                        i1[g] = _mm512_mask_mov_epi32(i1[g], better, index);
                     }
                 }
             }
