@@ -145,9 +145,7 @@ pub fn refine_pose_on<L: RobustLoss>(
     loss: &L,
     opts: &RefineOptions,
 ) -> (Pose, RefineSummary) {
-    let n = image_points.len().min(world_points.len());
-    let problem = Problem { image_points: &image_points[..n], world_points: &world_points[..n], weights, indices };
-    levenberg_marquardt(pose, &problem, loss, opts, &mut Summation::Whole)
+    refine_pose_summed(pose, image_points, world_points, weights, indices, loss, opts, &mut Summation::Whole)
 }
 
 /// How a refinement takes its sums over the correspondences.

@@ -171,7 +171,8 @@ impl FinalStage {
             ..config.final_ransac
         };
         let weights = (config.mode == Mode::Semantic).then_some(&pool.weights[..]);
-        self.ransac.estimate_in_halves(&pool.image_points, &pool.world_points, weights, focal_px, &opts, workers).ok()
+        let summation = Summation::Halves(workers);
+        self.ransac.estimate_summed(&pool.image_points, &pool.world_points, weights, focal_px, &opts, summation).ok()
     }
 
     /// Refinement on the inliers with a Cauchy loss at `config.refinement_loss_px`, as

@@ -13,7 +13,6 @@ use crate::geometry::loss::CauchyLoss;
 use crate::geometry::p3p::p3p;
 use crate::geometry::pose::Pose;
 use crate::geometry::refine::{RefineOptions, Summation, refine_pose_summed};
-use crate::sys::workers::Workers;
 
 /// The result of [`AbsolutePoseRansac::estimate`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -84,22 +83,10 @@ impl AbsolutePoseRansac {
     }
 
     /// [`AbsolutePoseRansac::estimate`] with the local optimizations' and the final
-    /// refinement's sums in two fixed halves, on `workers` when given: the same result at
-    /// any thread count, and about half the refinement time on two workers. The localizer's
-    /// final RANSAC runs so, on a pool of up to tens of thousands of matches.
-    pub(crate) fn estimate_in_halves(
-        &mut self,
-        image_points: &[DVec2],
-        world_points: &[DVec3],
-        weights: Option<&[f64]>,
-        focal_px: f64,
-        opts: &RansacOptions,
-        workers: Option<&mut Workers>,
-    ) -> Result<PoseEstimate, RansacError> {
-        self.estimate_summed(image_points, world_points, weights, focal_px, opts, Summation::Halves(workers))
-    }
-
-    fn estimate_summed(
+    /// refinement's sums taken as `summation` says. The localizer's final RANSAC sums in
+    /// two fixed halves ([`Summation::Halves`], on both workers): the same result at any
+    /// thread count, on a pool of up to tens of thousands of matches.
+    pub(crate) fn estimate_summed(
         &mut self,
         image_points: &[DVec2],
         world_points: &[DVec3],

@@ -515,7 +515,7 @@ mod x86 {
 
     /// The 32-bit lane types of the best-so-far arrays: any bit pattern is a valid value, so
     /// a vector of lanes can be stored into them.
-    trait Lane32: Copy {}
+    pub(super) trait Lane32: Copy {}
     impl Lane32 for i32 {}
     impl Lane32 for u32 {}
     impl Lane32 for f32 {}
@@ -524,7 +524,7 @@ mod x86 {
     /// the inner loops), so the load is the only unsafe operation.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn load512<T: Lane32>(v: &[T], at: usize) -> __m512i {
+    pub(super) fn load512<T: Lane32>(v: &[T], at: usize) -> __m512i {
         let lanes = &v[at..at + 16];
         // SAFETY: `lanes` is 16 readable 32-bit values (64 bytes); the load is unaligned.
         unsafe { _mm512_loadu_si512(lanes.as_ptr().cast()) }
@@ -533,7 +533,7 @@ mod x86 {
     /// Stores `x` into `v[at..at + 16]` (bounds-checked like [`load512`]).
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn store512<T: Lane32>(v: &mut [T], at: usize, x: __m512i) {
+    pub(super) fn store512<T: Lane32>(v: &mut [T], at: usize, x: __m512i) {
         let lanes = &mut v[at..at + 16];
         // SAFETY: `lanes` is 64 writable bytes, exclusively borrowed; every bit pattern is a
         // valid `T` (`Lane32`); the store is unaligned.
@@ -606,7 +606,7 @@ mod x86 {
     /// the slice). A hint: no memory is read architecturally.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn prefetch_lines(bytes: &[u8], from: usize, lines: usize) {
+    pub(super) fn prefetch_lines(bytes: &[u8], from: usize, lines: usize) {
         let start = from.saturating_mul(64).min(bytes.len());
         let end = from.saturating_add(lines).saturating_mul(64).min(bytes.len());
         let mut at = start;

@@ -27,6 +27,7 @@ use std::arch::asm;
 use std::arch::x86_64::*;
 use std::sync::OnceLock;
 
+use super::x86::{load512 as load, prefetch_lines, store512 as store};
 use super::{BestInt, IntTile};
 
 /// Db rows per AMX tile (and per accumulator tile's rows).
@@ -229,43 +230,6 @@ unsafe fn block(a: [&[u8]; 2], q: [&[u8]; 2], dim: usize, db_signed: bool, acc: 
             options(nostack),
         )
     };
-}
-
-/// The 32-bit integer lanes of the best-so-far arrays: any bit pattern is a valid value.
-trait Lane32: Copy {}
-impl Lane32 for i32 {}
-impl Lane32 for u32 {}
-
-/// `v[at..at + 16]` as one vector (bounds-checked).
-#[inline]
-#[target_feature(enable = "avx512f")]
-fn load<T: Lane32>(v: &[T], at: usize) -> __m512i {
-    let lanes = &v[at..at + 16];
-    // SAFETY: `lanes` is 16 readable 32-bit values (64 bytes); the load is unaligned.
-    unsafe { _mm512_loadu_si512(lanes.as_ptr().cast()) }
-}
-
-/// Stores `x` into `v[at..at + 16]` (bounds-checked).
-#[inline]
-#[target_feature(enable = "avx512f")]
-fn store<T: Lane32>(v: &mut [T], at: usize, x: __m512i) {
-    let lanes = &mut v[at..at + 16];
-    // SAFETY: `lanes` is 64 writable bytes, exclusively borrowed; every bit pattern is a
-    // valid `T` (`Lane32`); the store is unaligned.
-    unsafe { _mm512_storeu_si512(lanes.as_mut_ptr().cast(), x) }
-}
-
-/// Pulls `lines` cache lines of `bytes`, from line `from` on, into L2 (clamped to the
-/// slice). A hint: no memory is read architecturally.
-#[inline]
-fn prefetch_lines(bytes: &[u8], from: usize, lines: usize) {
-    let start = from.saturating_mul(64).min(bytes.len());
-    let end = from.saturating_add(lines).saturating_mul(64).min(bytes.len());
-    for at in (start..end).step_by(64) {
-        // SAFETY: `at < bytes.len()`: the address lies inside the slice (and prefetches
-        // never fault).
-        unsafe { _mm_prefetch::<_MM_HINT_T1>(bytes[at..].as_ptr().cast()) };
-    }
 }
 
 /// `iterations` x 4 independent `tdpbusd` (16,384 multiply-adds each) on zeroed tiles, for
