@@ -401,6 +401,45 @@ fn adversarial_inputs_agree() {
     assert!(got.iter().all(|m| m.db >= 2));
 }
 
+/// AMX's blocks of 16 and 32 db rows: repeated rows (equal distances within and across
+/// blocks, and nearest and second nearest equal) and the extreme values, at one, several
+/// and many 64-byte steps per block (dimensions 128 to 1,024). Every kernel equals scalar.
+#[test]
+fn repeated_and_extreme_rows_across_blocks_agree() {
+    let mut rng = SplitMix64::new(57);
+    for kind in [DescriptorKind::U8, DescriptorKind::I8] {
+        for dim in [128, 320, 384, 1024] {
+            let extremes: Vec<Vec<u8>> = [0u8, 0x7f, 0x80, 0xff].iter().map(|&v| vec![v; dim]).collect();
+            let randoms: Vec<Vec<u8>> = (0..3).map(|_| (0..dim).map(|_| rng.below(256) as u8).collect()).collect();
+            let distinct: Vec<&Vec<u8>> = extremes.iter().chain(&randoms).collect();
+            // 80 rows: 2 blocks of 32, one of 16, and none left for VNNI, drawn from 7 rows.
+            let db: Vec<u8> = (0..80).flat_map(|_| distinct[rng.below(7) as usize].clone()).collect();
+            // Queries: the distinct rows themselves, and near copies of them.
+            let mut query: Vec<u8> = distinct.iter().flat_map(|r| r.to_vec()).collect();
+            for r in &distinct {
+                let mut near = r.to_vec();
+                near[rng.below(dim as u32) as usize] ^= 1;
+                query.extend(near);
+            }
+            let n_query = query.len() / dim;
+            for ratio in [1.0f32, 0.9] {
+                let context = format!("{kind:?} dim {dim} repeated rows, ratio {ratio}");
+                let got = assert_all_kernels_agree(kind, dim, &query, n_query, &db, 80, ratio, &context);
+                assert!(got.is_empty(), "{context}: every nearest row is repeated, so d1 == d2");
+            }
+            // One row made unique: its query now has a nearest row and a distinct second.
+            let mut db = db;
+            let unique = 41;
+            db[unique * dim..(unique + 1) * dim].copy_from_slice(&query[..dim]);
+            db[unique * dim] = db[unique * dim].wrapping_add(1);
+            query[..dim].copy_from_slice(&db[unique * dim..(unique + 1) * dim]);
+            let context = format!("{kind:?} dim {dim} one unique row");
+            let got = assert_all_kernels_agree(kind, dim, &query, n_query, &db, 80, 1.0, &context);
+            assert!(got.iter().any(|m| m.query == 0 && m.db == unique as u32), "{context}: {got:?}");
+        }
+    }
+}
+
 #[test]
 fn output_capacity_drops_and_counts_highest_queries() {
     let mut rng = SplitMix64::new(21);

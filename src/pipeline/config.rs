@@ -171,7 +171,10 @@ pub struct LocalizerConfig {
     pub mode: Mode,
     /// RANSAC of each candidate's temporary pose (uniform weights).
     pub candidate_ransac: RansacOptions,
-    /// The final weighted RANSAC on the pooled matches.
+    /// The final weighted RANSAC on the pooled matches. Its local optimizations refine on
+    /// at most 1,000 inliers by default (`RansacOptions::lo_max_inliers`): day pools of
+    /// 10,000-20,000 matches that are nearly all inliers otherwise spend most of the final
+    /// stage re-refining every new best model; the refinement after it uses every inlier.
     pub final_ransac: RansacOptions,
     /// Which matches of each candidate go into the final RANSAC.
     pub pooling: Pooling,
@@ -256,7 +259,11 @@ impl Default for LocalizerConfig {
             candidate_ransac,
             // The semantic weights decide which model wins, not only which are drawn (see
             // `RansacOptions::weighted_scoring`); plain mode has no weights, so no effect.
-            final_ransac: RansacOptions { weighted_scoring: true, ..RansacOptions::default() },
+            final_ransac: RansacOptions {
+                weighted_scoring: true,
+                lo_max_inliers: FINAL_LO_MAX_INLIERS,
+                ..RansacOptions::default()
+            },
             pooling: Pooling::TemporaryInliers,
             refinement_loss_px: 2.0,
             merge_duplicate_matches: false,
@@ -281,6 +288,10 @@ impl Default for LocalizerConfig {
 /// confidence at which at most 1 % of semloc's semantic poses are beyond (5 m, 10 deg), by
 /// day and by night (`map-tools calibrate`, docs/accuracy.md).
 pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.89;
+
+/// Largest inlier set of a final-RANSAC local optimization by default (see
+/// [`LocalizerConfig::final_ransac`]). Pools below it are unaffected.
+pub const FINAL_LO_MAX_INLIERS: u32 = 1000;
 
 /// The default confidence model (see [`LocalizerConfig::confidence`]): fitted by
 /// `map-tools calibrate --queries STUDY/queries.csv` on the small and medium generated

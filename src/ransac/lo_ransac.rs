@@ -94,6 +94,13 @@ pub struct RansacOptions {
     pub lo_rounds: u32,
     /// Levenberg-Marquardt iterations of the final refinement. Default: 20.
     pub final_iterations: u32,
+    /// Largest inlier set a local optimization refines on: beyond it, a uniform random
+    /// subset of this size (the first inliers in the loop's shuffled scoring order). The
+    /// refined model is still scored on every point, and the final refinement always uses
+    /// every inlier, so this bounds the cost of a new best model on large, inlier-rich
+    /// pools (as LO+-RANSAC limits the inliers of its least squares: Lebeda, Matas and
+    /// Chum, BMVC 2012). Default: `u32::MAX` (every inlier).
+    pub lo_max_inliers: u32,
     /// Score models by the *weighted* MSAC cost `sum_i n p_i min(r_i^2, threshold^2)`,
     /// `p_i` the sampling probability of correspondence `i` (so uniform weights give the
     /// plain MSAC cost): the sampling weights then decide not only which models are drawn
@@ -121,6 +128,7 @@ impl Default for RansacOptions {
             lo_iterations: 4,
             lo_rounds: 2,
             final_iterations: 20,
+            lo_max_inliers: u32::MAX,
             weighted_scoring: false,
         }
     }
@@ -159,6 +167,8 @@ setters! {
     lo_rounds: u32,
     /// Sets [`RansacOptions::final_iterations`].
     final_iterations: u32,
+    /// Sets [`RansacOptions::lo_max_inliers`].
+    lo_max_inliers: u32,
     /// Sets [`RansacOptions::weighted_scoring`].
     weighted_scoring: bool,
 }
@@ -399,6 +409,28 @@ fn collect_inliers<E: Estimator>(estimator: &E, model: &E::Model, threshold2: f6
         if estimator.residual2(model, i) < threshold2 {
             // Within capacity (n <= capacity): never reallocates.
             out.push(i as u32);
+        }
+    }
+}
+
+/// The first `limit` inliers of `model` in the shuffled `order`: a uniform random subset of
+/// its inliers, found without scoring the rest.
+fn collect_inlier_subset<E: Estimator>(
+    estimator: &E,
+    model: &E::Model,
+    threshold2: f64,
+    order: &[u32],
+    limit: usize,
+    out: &mut Vec<u32>,
+) {
+    out.clear();
+    for &index in order {
+        if out.len() >= limit {
+            break;
+        }
+        if estimator.residual2(model, index as usize) < threshold2 {
+            // At most `limit` < n <= capacity: never reallocates.
+            out.push(index);
         }
     }
 }
@@ -644,7 +676,12 @@ fn local_optimize<E: Estimator>(
     evaluated: &mut u64,
 ) -> (E::Model, Score) {
     for _ in 0..opts.lo_rounds {
-        collect_inliers(estimator, &current.0, scoring.threshold2, scoring.order.len(), inliers);
+        let limit = opts.lo_max_inliers as usize;
+        if scoring.order.len() > limit {
+            collect_inlier_subset(estimator, &current.0, scoring.threshold2, scoring.order, limit, inliers);
+        } else {
+            collect_inliers(estimator, &current.0, scoring.threshold2, scoring.order.len(), inliers);
+        }
         if inliers.len() < E::SAMPLE_SIZE {
             break;
         }
@@ -699,6 +736,8 @@ mod tests {
     struct Location {
         data: Vec<f64>,
         refinements: u32,
+        /// Largest inlier set, and largest index, each stage refined on.
+        largest: [(usize, u32); 2],
     }
 
     impl Estimator for Location {
@@ -713,8 +752,11 @@ mod tests {
         fn residual2(&self, model: &f64, index: usize) -> f64 {
             (self.data[index] - model).powi(2)
         }
-        fn refine(&mut self, _model: &f64, inliers: &[u32], _stage: RefineStage) -> Option<f64> {
+        fn refine(&mut self, _model: &f64, inliers: &[u32], stage: RefineStage) -> Option<f64> {
             self.refinements += 1;
+            let seen = &mut self.largest[stage as usize];
+            seen.0 = seen.0.max(inliers.len());
+            seen.1 = seen.1.max(inliers.iter().copied().max().unwrap_or(0));
             Some(inliers.iter().map(|&i| self.data[i as usize]).sum::<f64>() / inliers.len() as f64)
         }
     }
@@ -730,7 +772,7 @@ mod tests {
                 }
             })
             .collect();
-        Location { data, refinements: 0 }
+        Location { data, refinements: 0, largest: [(0, 0); 2] }
     }
 
     fn run_mock(est: &mut Location, opts: &RansacOptions) -> Result<(f64, RansacStats), RansacError> {
@@ -756,6 +798,22 @@ mod tests {
     }
 
     #[test]
+    fn local_optimization_refines_on_a_random_subset_of_at_most_lo_max_inliers() {
+        let mut est = location_problem(2_000, 0.8);
+        let (full, _) = run_mock(&mut est, &RansacOptions::default()).unwrap();
+        assert_eq!(est.largest[RefineStage::Local as usize].0, 1_600);
+        let mut capped = location_problem(2_000, 0.8);
+        let (model, stats) = run_mock(&mut capped, &RansacOptions::default().lo_max_inliers(100)).unwrap();
+        let [(local, local_max_index), (last, _)] = capped.largest;
+        assert_eq!(local, 100);
+        // The shuffled order, not the first indices: the subset reaches far into the data.
+        assert!(local_max_index > 800, "{local_max_index}");
+        // The final refinement still sees every inlier, and the answer is the same.
+        assert_eq!((last, stats.num_inliers), (1_600, 1_600));
+        assert!((model - full).abs() < 1e-3, "{model} vs {full}");
+    }
+
+    #[test]
     fn mock_loop_respects_min_max_and_deadline() {
         let mut est = location_problem(200, 0.5);
         let opts = RansacOptions::default().min_iterations(50);
@@ -766,7 +824,7 @@ mod tests {
         assert_eq!((stats.iterations, stats.stopped_by), (3, StopReason::MaxIterations));
         let opts = RansacOptions::default().deadline(Some(Instant::now())).confidence(1.0);
         assert_eq!(run_mock(&mut est, &opts), Err(RansacError::NoModel));
-        let mut tiny = Location { data: vec![], refinements: 0 };
+        let mut tiny = Location { data: vec![], refinements: 0, largest: [(0, 0); 2] };
         let mut ws = ConsensusWorkspace::with_capacity(4);
         let sampler = AliasSampler::with_capacity(4);
         assert_eq!(run(&mut tiny, &sampler, &mut ws, 1.0, &opts), Err(RansacError::TooFewCorrespondences));
