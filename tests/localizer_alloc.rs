@@ -69,9 +69,12 @@ fn localize_does_not_allocate() {
         run(localizer, &tiny.queries[0], priors[1]);
         // Four rounds: well past any allocator that amortises over tens of calls (rayon's
         // injector, which this localizer no longer uses, allocated every 63 calls).
+        // `SEMLOC_ALLOC_ROUNDS` lowers it where the test runs emulated (.ci/aarch64: two
+        // rounds of the tiny world's 24 queries are still 96 calls per localizer).
+        let rounds = std::env::var("SEMLOC_ALLOC_ROUNDS").ok().and_then(|r| r.parse().ok()).unwrap_or(4);
         let region = Region::new(GLOBAL);
         let mut localized = 0;
-        for round in 0..4 {
+        for round in 0..rounds {
             for (i, q) in tiny.queries.iter().enumerate() {
                 localized += run(localizer, q, priors[2 * i + round % 2]);
             }

@@ -173,8 +173,8 @@ pub struct LocalizerConfig {
     pub candidate_ransac: RansacOptions,
     /// The final weighted RANSAC on the pooled matches. Its local optimizations refine on
     /// at most 1,000 inliers by default (`RansacOptions::lo_max_inliers`): day pools of
-    /// 10,000-20,000 matches that are nearly all inliers otherwise spend most of the final
-    /// stage re-refining every new best model; the refinement after it uses every inlier.
+    /// 8,000-19,000 matches that are nearly all inliers otherwise spend most of the final
+    /// RANSAC re-refining every new best model; the refinement after it uses every inlier.
     pub final_ransac: RansacOptions,
     /// Which matches of each candidate go into the final RANSAC.
     pub pooling: Pooling,
