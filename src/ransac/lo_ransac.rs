@@ -403,33 +403,22 @@ fn evaluate<E: Estimator>(
     Evaluation::Scored(Score { cost, num_inliers, inlier_mass })
 }
 
-fn collect_inliers<E: Estimator>(estimator: &E, model: &E::Model, threshold2: f64, n: usize, out: &mut Vec<u32>) {
-    out.clear();
-    for i in 0..n {
-        if estimator.residual2(model, i) < threshold2 {
-            // Within capacity (n <= capacity): never reallocates.
-            out.push(i as u32);
-        }
-    }
-}
-
-/// The first `limit` inliers of `model` in the shuffled `order`: a uniform random subset of
-/// its inliers, found without scoring the rest.
-fn collect_inlier_subset<E: Estimator>(
+/// The inliers of `model` among `candidates`, in their order, stopping after `limit`.
+fn collect_inliers<E: Estimator>(
     estimator: &E,
     model: &E::Model,
     threshold2: f64,
-    order: &[u32],
+    candidates: impl Iterator<Item = u32>,
     limit: usize,
     out: &mut Vec<u32>,
 ) {
     out.clear();
-    for &index in order {
+    for index in candidates {
         if out.len() >= limit {
             break;
         }
         if estimator.residual2(model, index as usize) < threshold2 {
-            // At most `limit` < n <= capacity: never reallocates.
+            // At most n <= capacity indices: never reallocates.
             out.push(index);
         }
     }
@@ -654,7 +643,8 @@ fn final_refinement<E: Estimator>(
     inliers: &mut Vec<u32>,
     evaluated: &mut u64,
 ) -> (E::Model, Score) {
-    collect_inliers(estimator, &best.0, scoring.threshold2, scoring.order.len(), inliers);
+    let every_point = 0..scoring.order.len() as u32;
+    collect_inliers(estimator, &best.0, scoring.threshold2, every_point, usize::MAX, inliers);
     if inliers.len() < E::SAMPLE_SIZE {
         return best;
     }
@@ -676,11 +666,13 @@ fn local_optimize<E: Estimator>(
     evaluated: &mut u64,
 ) -> (E::Model, Score) {
     for _ in 0..opts.lo_rounds {
-        let limit = opts.lo_max_inliers as usize;
-        if scoring.order.len() > limit {
-            collect_inlier_subset(estimator, &current.0, scoring.threshold2, scoring.order, limit, inliers);
+        // Beyond the limit, the first inliers in the shuffled order: a uniform random
+        // subset, found without scoring the rest. Within it, every inlier in index order.
+        let (threshold2, limit, n) = (scoring.threshold2, opts.lo_max_inliers as usize, scoring.order.len());
+        if n > limit {
+            collect_inliers(estimator, &current.0, threshold2, scoring.order.iter().copied(), limit, inliers);
         } else {
-            collect_inliers(estimator, &current.0, scoring.threshold2, scoring.order.len(), inliers);
+            collect_inliers(estimator, &current.0, threshold2, 0..n as u32, usize::MAX, inliers);
         }
         if inliers.len() < E::SAMPLE_SIZE {
             break;
