@@ -169,7 +169,7 @@ mod tests {
     #[test]
     fn the_fit_recovers_a_known_logistic_model() {
         let mut rng = SplitMix64::new(3);
-        let truth = [1.5, -2.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let truth = [1.5, -2.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
         let (mut x, mut y) = (Vec::new(), Vec::new());
         for _ in 0..20_000 {
             let mut f = [0.0; NUM_FEATURES];

@@ -65,6 +65,17 @@ impl FinalStage {
             integrity::consistent_with(pose, &pool.image_points, &pool.world_points, &pool.weights, threshold2)
         };
         let (best_count, best_mass) = consistent(refined);
+        let agreement = |pose: &Pose| {
+            inputs.labels.map(|labels| {
+                let meta = inputs.map.meta();
+                let radius = meta.max_d_max.get().min(config.max_semantic_radius);
+                let map = inputs.map;
+                let budget = config.capacities.max_projected_points;
+                let s = score_pose(meta, map.points(), map.grid_cells(), pose, inputs.camera, &labels, radius, budget);
+                if s.projected > 0 { f64::from(s.consistent) / f64::from(s.projected) } else { 0.0 }
+            })
+        };
+        let semantic_agreement = agreement(refined);
         let origin = inputs.map.meta().origin();
         let second_mode = inputs
             .temporary_poses
@@ -80,16 +91,12 @@ impl FinalStage {
                 inlier_ratio: f64::from(count) / f64::from(best_count.max(1)),
                 weight_ratio: if best_mass > 0.0 { mass / best_mass } else { 1.0 },
                 distance: pose.position_error(refined),
+                semantic_agreement: agreement(pose),
             });
         let keypoints = self.inliers.iter().filter_map(|&i| pool.pairs.get(i as usize));
-        let semantic_agreement = inputs.labels.map(|labels| {
-            let meta = inputs.map.meta();
-            let radius = meta.max_d_max.get().min(config.max_semantic_radius);
-            let map = inputs.map;
-            let budget = config.capacities.max_projected_points;
-            let s = score_pose(meta, map.points(), map.grid_cells(), refined, inputs.camera, &labels, radius, budget);
-            if s.projected > 0 { f64::from(s.consistent) / f64::from(s.projected) } else { 0.0 }
-        });
+        // A shift of the frame changes neither orientation nor centre errors: the local
+        // frame's covariance is the world frame's.
+        out.covariance = pose_covariance(refined, &pool.image_points, &pool.world_points, &self.inliers);
         out.evidence = Evidence {
             // Distinct (keypoint, map point) inliers: a match pooled through several
             // candidates is one piece of evidence.
@@ -109,10 +116,9 @@ impl FinalStage {
                 let centre = to_world(refined, origin).center();
                 prior.distance2(centre, config.prior.check_margin).max(0.0).sqrt()
             }),
+            residual_ratio: out.covariance.map_or(1.0, |c| c.residual_sigma / threshold),
+            position_sigma: out.covariance.map_or(f64::INFINITY, |c| c.position_sigma_max()),
         };
-        // A shift of the frame changes neither orientation nor centre errors: the local
-        // frame's covariance is the world frame's.
-        out.covariance = pose_covariance(refined, &pool.image_points, &pool.world_points, &self.inliers);
         out.confidence = config.confidence.confidence(&out.evidence);
         let estimate = to_world(refined, origin);
         out.estimate = Some(estimate);

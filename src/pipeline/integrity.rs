@@ -37,6 +37,9 @@ pub struct SecondMode {
     pub weight_ratio: f64,
     /// Distance of its camera centre from the final pose's, map units.
     pub distance: f64,
+    /// Its semantic agreement, as [`Evidence::semantic_agreement`] (semantic mode only):
+    /// of two aliased places, the wrong one's surroundings disagree with the query's labels.
+    pub semantic_agreement: Option<f64>,
 }
 
 /// What the localizer knows about its final pose.
@@ -63,6 +66,14 @@ pub struct Evidence {
     /// Mahalanobis distance of the final camera centre from the position prior, when a
     /// prior was given.
     pub prior_distance: Option<f64>,
+    /// The final inliers' residual standard deviation per coordinate (the covariance's
+    /// `residual_sigma`) over the final RANSAC's threshold, both on the normalized image
+    /// plane; 1 without a covariance. A right pose's inliers sit at the keypoints' noise,
+    /// a chance fit's spread over the whole threshold.
+    pub residual_ratio: f64,
+    /// Standard deviation of the camera centre along its least certain axis (the
+    /// covariance's `position_sigma_max`), map units; infinite without a covariance.
+    pub position_sigma: f64,
 }
 
 /// Why a pose was not reported.
@@ -115,7 +126,7 @@ impl Status {
 }
 
 /// Number of features of the confidence model.
-pub const NUM_FEATURES: usize = 9;
+pub const NUM_FEATURES: usize = 12;
 
 /// The features, in the order of [`LogisticModel::weights`].
 pub const FEATURE_NAMES: [&str; NUM_FEATURES] = [
@@ -128,6 +139,9 @@ pub const FEATURE_NAMES: [&str; NUM_FEATURES] = [
     "prior_distance",
     "log_agreeing_candidates",
     "agreeing_share",
+    "residual_ratio",
+    "log_position_sigma",
+    "second_mode_semantic_margin",
 ];
 
 /// Which rejection reason a feature stands for.
@@ -141,13 +155,18 @@ const FEATURE_REASONS: [RejectReason; NUM_FEATURES] = [
     RejectReason::PriorDisagreement,
     RejectReason::FewInliers,
     RejectReason::SecondMode,
+    RejectReason::FewInliers,
+    RejectReason::FewInliers,
+    RejectReason::SecondMode,
 ];
 
 impl Evidence {
     /// The feature vector of the confidence model (see [`FEATURE_NAMES`]): `ln(1 +
     /// inliers)`, the ratio, the spread, the semantic agreement (0 without), the second
     /// mode's inlier and weight ratios (0 without one), the prior distance (0 without),
-    /// `ln(1 + agreeing candidates)` and their share of the candidates with a pose.
+    /// `ln(1 + agreeing candidates)`, their share of the candidates with a pose, the residual
+    /// ratio (at most 1), `ln` of the position sigma (clamped to [`LOG_SIGMA_RANGE`]) and the
+    /// final pose's semantic agreement less the second mode's (0 without either).
     pub fn features(&self) -> [f64; NUM_FEATURES] {
         let second = self.second_mode;
         [
@@ -160,7 +179,27 @@ impl Evidence {
             self.prior_distance.map_or(0.0, |d| d.min(10.0)),
             f64::from(self.agreeing_candidates).ln_1p(),
             f64::from(self.agreeing_candidates) / f64::from(self.posed_candidates.max(1)),
+            self.residual_ratio.min(1.0),
+            log_sigma(self.position_sigma),
+            match (self.semantic_agreement, second.and_then(|s| s.semantic_agreement)) {
+                (Some(own), Some(other)) => own - other,
+                _ => 0.0,
+            },
         ]
+    }
+}
+
+/// The range of the `log_position_sigma` feature: 0.3 mm to 55 map units.
+pub const LOG_SIGMA_RANGE: (f64, f64) = (-8.0, 4.0);
+
+fn log_sigma(sigma: f64) -> f64 {
+    let (lo, hi) = LOG_SIGMA_RANGE;
+    if sigma > 0.0 {
+        sigma.ln().clamp(lo, hi)
+    } else if sigma == 0.0 {
+        lo
+    } else {
+        hi
     }
 }
 
@@ -272,8 +311,8 @@ mod tests {
     fn model() -> LogisticModel {
         LogisticModel {
             bias: -4.0,
-            weights: [1.5, 2.0, 2.0, 3.0, -4.0, -2.0, -1.0, 0.0, 0.0],
-            reference: [4.0, 0.6, 0.5, 0.8, 0.1, 0.1, 0.5, 0.0, 0.0],
+            weights: [1.5, 2.0, 2.0, 3.0, -4.0, -2.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            reference: [4.0, 0.6, 0.5, 0.8, 0.1, 0.1, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0],
         }
     }
 
@@ -291,11 +330,46 @@ mod tests {
         assert!(m.probability(&strong.features()) > 0.9);
         assert!(m.probability(&weak.features()) < m.probability(&strong.features()));
         assert_eq!(m.weakest(&weak.features()), RejectReason::FewInliers);
-        let second =
-            SecondMode { pose: Pose::IDENTITY, inliers: 190, inlier_ratio: 0.95, weight_ratio: 0.9, distance: 80.0 };
+        let second = SecondMode {
+            pose: Pose::IDENTITY,
+            inliers: 190,
+            inlier_ratio: 0.95,
+            weight_ratio: 0.9,
+            distance: 80.0,
+            semantic_agreement: None,
+        };
         let aliased = Evidence { second_mode: Some(second), ..strong };
         assert!(m.probability(&aliased.features()) < m.probability(&strong.features()));
         assert_eq!(m.weakest(&aliased.features()), RejectReason::SecondMode);
+    }
+
+    #[test]
+    fn features_of_the_residuals_the_covariance_and_the_second_modes_labels() {
+        let second = SecondMode {
+            pose: Pose::IDENTITY,
+            inliers: 40,
+            inlier_ratio: 0.5,
+            weight_ratio: 0.5,
+            distance: 80.0,
+            semantic_agreement: Some(0.6),
+        };
+        let e = Evidence {
+            semantic_agreement: Some(0.9),
+            second_mode: Some(second),
+            residual_ratio: 0.2,
+            position_sigma: 0.05,
+            ..Default::default()
+        };
+        let f = e.features();
+        assert_eq!(f[9], 0.2);
+        assert!((f[10] - 0.05f64.ln()).abs() < 1e-12);
+        assert!((f[11] - 0.3).abs() < 1e-12, "own agreement less the second mode's");
+        // Without a covariance: the worst residual ratio and the widest sigma.
+        let none = Evidence { residual_ratio: 1.0, position_sigma: f64::INFINITY, ..e };
+        assert_eq!((none.features()[9], none.features()[10]), (1.0, LOG_SIGMA_RANGE.1));
+        assert_eq!(Evidence { position_sigma: f64::NAN, ..e }.features()[10], LOG_SIGMA_RANGE.1);
+        // Plain mode has no labels, so no margin.
+        assert_eq!(Evidence { semantic_agreement: None, ..e }.features()[11], 0.0);
     }
 
     #[test]

@@ -24,7 +24,8 @@ pub struct Args {
     #[arg(long, value_name = "DIR", default_value = "calibration")]
     pub out: PathBuf,
     /// The threshold is the smallest confidence at which at most this percentage of the
-    /// reported poses of the reference method is beyond (5 m, 10 deg), by day and by night.
+    /// reported poses of the reference method is beyond (5 m, 10 deg), by day and by night:
+    /// counted, and as expected from their confidences (the mean of 1 - confidence).
     #[arg(long, value_name = "PERCENT", default_value_t = 1.0)]
     pub max_wrong: f64,
     /// The method whose reported poses choose the threshold.
@@ -33,6 +34,11 @@ pub struct Args {
     /// Ridge penalty of the fit.
     #[arg(long, default_value_t = 1e-3)]
     pub l2: f64,
+    /// The threshold is chosen on out-of-fold confidences: the seeds are dealt into this
+    /// many folds, and each fold's estimates are judged by a model fitted on the other
+    /// folds, as the localizer's model judges worlds it was not fitted on. 1: in-sample.
+    #[arg(long, default_value_t = 2)]
+    pub folds: usize,
 }
 
 /// Runs the subcommand.
@@ -50,23 +56,32 @@ pub fn run(args: Args) -> Result<ExitCode> {
         semantic: fit_model(&semantic, args.l2).context("fitting the semantic model")?,
         geometric: fit_model(&geometric, args.l2).context("fitting the geometric model")?,
     };
-    let confidence = |r: &Row| {
-        let evidence_model = if r.semantic { &model.semantic } else { &model.geometric };
-        if r.has_estimate { evidence_model.probability(&r.features) } else { 0.0 }
-    };
-    let samples = |method: &str, conditions: &[&str]| -> Vec<Sample> {
+    let out_of_fold = out_of_fold_confidences(&rows, args.folds, args.l2)?;
+    let samples_by = |method: &str, conditions: &[&str], confidence_of: &dyn Fn(usize, &Row) -> f64| -> Vec<Sample> {
         rows.iter()
-            .filter(|r| r.method == method && conditions.contains(&r.condition.as_str()))
-            .map(|r| r.sample(confidence(r)))
+            .enumerate()
+            .filter(|(_, r)| r.method == method && conditions.contains(&r.condition.as_str()))
+            .map(|(i, r)| r.sample(confidence_of(i, r)))
             .collect()
     };
+    let fitted = |_: usize, r: &Row| row_confidence(&model, r);
+    let held_out = |i: usize, _: &Row| out_of_fold[i];
+    let samples = |method: &str, conditions: &[&str]| samples_by(method, conditions, &fitted);
     let day = samples(&args.reference, &DAY_CONDITIONS);
     let night = samples(&args.reference, &NIGHT_CONDITIONS);
     ensure!(!day.is_empty() || !night.is_empty(), "no records of the reference method {:?}", args.reference);
-    let threshold = (0..=100)
-        .map(|i| i as f64 / 100.0)
-        .find(|&t| [&day, &night].iter().all(|s| integrity::at_threshold(s, t).wrong_coarse <= args.max_wrong))
-        .unwrap_or(1.0);
+    let day_held_out = samples_by(&args.reference, &DAY_CONDITIONS, &held_out);
+    let night_held_out = samples_by(&args.reference, &NIGHT_CONDITIONS, &held_out);
+    // Both the counted and the expected share must hold: a group with a handful of
+    // confident wrong poses (the tuning seeds' nights have four) counts its rate with a
+    // large error, while the calibrated confidences give its expectation smoothly.
+    let threshold = (0..=100).map(|i| i as f64 / 100.0).find(|&t| {
+        [&day_held_out, &night_held_out].iter().all(|s| {
+            integrity::at_threshold(s, t).wrong_coarse <= args.max_wrong
+                && expected_wrong_percent(s, t) <= args.max_wrong
+        })
+    });
+    let threshold = threshold.unwrap_or(1.0);
 
     let mut md = String::new();
     let _ = writeln!(
@@ -84,8 +99,18 @@ pub fn run(args: Args) -> Result<ExitCode> {
     );
     let _ = writeln!(
         md,
-        "Default `min_confidence`: **{threshold:.2}**, the smallest threshold at which at most {} % of `{}`'s reported poses are beyond (5 m, 10 deg) by day and by night.\n",
-        args.max_wrong, args.reference
+        "Default `min_confidence`: **{threshold:.2}**, the smallest threshold at which at most {} % of `{}`'s reported poses are beyond (5 m, 10 deg) by day and by night, counted and as their confidences expect, {}.\n",
+        args.max_wrong,
+        args.reference,
+        if args.folds > 1 {
+            format!(
+                "each estimate judged by the model fitted on the other {} of {} folds of seeds",
+                args.folds - 1,
+                args.folds
+            )
+        } else {
+            "in-sample".to_string()
+        }
     );
     let mut methods: Vec<String> = Vec::new();
     for r in &rows {
@@ -105,7 +130,11 @@ pub fn run(args: Args) -> Result<ExitCode> {
         sets.push((method.clone(), samples(method, &all)));
     }
     md.push('\n');
-    for (label, s) in [("day", &day), ("night", &night)] {
+    let mut tables = vec![("day, fitted model", &day), ("night, fitted model", &night)];
+    if args.folds > 1 {
+        tables.extend([("day, out of fold", &day_held_out), ("night, out of fold", &night_held_out)]);
+    }
+    for (label, s) in tables {
         md.push_str(&integrity::tradeoff_markdown(
             &format!("{} ({label})", args.reference),
             s,
@@ -119,4 +148,51 @@ pub fn run(args: Args) -> Result<ExitCode> {
     std::fs::write(&path, &md).with_context(|| format!("writing {}", path.display()))?;
     println!("{md}");
     Ok(ExitCode::SUCCESS)
+}
+
+/// The share of the estimates reported at `threshold` that their own confidences expect to
+/// be wrong (the mean of `1 - confidence`), in percent.
+fn expected_wrong_percent(samples: &[Sample], threshold: f64) -> f64 {
+    let reported: Vec<f64> =
+        samples.iter().filter(|s| s.has_estimate && s.confidence >= threshold).map(|s| s.confidence).collect();
+    if reported.is_empty() {
+        0.0
+    } else {
+        100.0 * reported.iter().map(|c| 1.0 - c).sum::<f64>() / reported.len() as f64
+    }
+}
+
+/// The confidence `model` gives the row's estimate (0 without one).
+fn row_confidence(model: &ConfidenceModel, r: &Row) -> f64 {
+    let evidence_model = if r.semantic { &model.semantic } else { &model.geometric };
+    if r.has_estimate { evidence_model.probability(&r.features) } else { 0.0 }
+}
+
+/// Each row's confidence under the models fitted without its fold: the sorted distinct
+/// seeds are dealt round-robin into `folds` folds (with one fold, the model fitted on all).
+fn out_of_fold_confidences(rows: &[Row], folds: usize, l2: f64) -> Result<Vec<f64>> {
+    ensure!(folds >= 1, "--folds must be at least 1");
+    let mut seeds: Vec<u64> = rows.iter().map(|r| r.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    ensure!(folds <= seeds.len(), "--folds {folds} needs at least {folds} seeds; the studies hold {}", seeds.len());
+    let fold_of = |seed: u64| if folds == 1 { 0 } else { seeds.binary_search(&seed).unwrap_or(0) % folds };
+    let mut out = vec![0.0; rows.len()];
+    for fold in 0..folds {
+        let train = |semantic: bool| -> Vec<&Row> {
+            rows.iter().filter(|r| r.semantic == semantic && (folds == 1 || fold_of(r.seed) != fold)).collect()
+        };
+        let model = ConfidenceModel {
+            semantic: fit_model(&train(true), l2)
+                .with_context(|| format!("fitting the semantic model without fold {fold}"))?,
+            geometric: fit_model(&train(false), l2)
+                .with_context(|| format!("fitting the geometric model without fold {fold}"))?,
+        };
+        for (dst, r) in out.iter_mut().zip(rows) {
+            if fold_of(r.seed) == fold {
+                *dst = row_confidence(&model, r);
+            }
+        }
+    }
+    Ok(out)
 }
