@@ -2,11 +2,12 @@
 //! calibrated confidence that it is right ([`ConfidenceModel`]), and the decision to
 //! report it or not ([`Status`]).
 //!
-//! The evidence is cheap by construction: the final inliers' count, ratio and spread over
-//! the image; the semantic agreement of the final pose (one more Eq. (1) score); the
-//! strongest *distinct* hypothesis among the candidates' temporary poses, evaluated on the
-//! pooled matches (an aliased place shows up as a second mode that explains nearly as
-//! many matches); and the distance to a prior when one is given. The confidence is a
+//! The evidence is cheap by construction: the final inliers' count, ratio, spread over the
+//! image and residuals; the covariance's position sigma; the semantic agreement of the
+//! final pose (one more Eq. (1) score); the strongest *distinct* hypothesis among the
+//! candidates' temporary poses, evaluated on the pooled matches (an aliased place shows up
+//! as a second mode that explains nearly as many matches), with its own semantic agreement
+//! (one more Eq. (1) score); and the distance to a prior when one is given. The confidence is a
 //! logistic model of these features, fitted on generated worlds by `map-tools calibrate`
 //! and checked on worlds not used to fit it (docs/accuracy.md).
 
