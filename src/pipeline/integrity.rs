@@ -44,7 +44,7 @@ pub struct SecondMode {
 }
 
 /// What the localizer knows about its final pose.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Evidence {
     /// Final inliers, distinct (keypoint, map point) pairs.
     pub inliers: u32,
@@ -160,6 +160,25 @@ const FEATURE_REASONS: [RejectReason; NUM_FEATURES] = [
     RejectReason::FewInliers,
     RejectReason::SecondMode,
 ];
+
+impl Default for Evidence {
+    /// No evidence: no inliers and, as without a covariance, a residual ratio of 1 and an
+    /// infinite position sigma (zeros there would read as perfect evidence).
+    fn default() -> Self {
+        Self {
+            inliers: 0,
+            inlier_ratio: 0.0,
+            spread: 0.0,
+            semantic_agreement: None,
+            second_mode: None,
+            agreeing_candidates: 0,
+            posed_candidates: 0,
+            prior_distance: None,
+            residual_ratio: 1.0,
+            position_sigma: f64::INFINITY,
+        }
+    }
+}
 
 impl Evidence {
     /// The feature vector of the confidence model (see [`FEATURE_NAMES`]): `ln(1 +
@@ -365,9 +384,12 @@ mod tests {
         assert_eq!(f[9], 0.2);
         assert!((f[10] - 0.05f64.ln()).abs() < 1e-12);
         assert!((f[11] - 0.3).abs() < 1e-12, "own agreement less the second mode's");
-        // Without a covariance: the worst residual ratio and the widest sigma.
+        // Without a covariance, as no evidence at all: the worst residual ratio and the
+        // widest sigma.
         let none = Evidence { residual_ratio: 1.0, position_sigma: f64::INFINITY, ..e };
         assert_eq!((none.features()[9], none.features()[10]), (1.0, LOG_SIGMA_RANGE.1));
+        let nothing = Evidence::default().features();
+        assert_eq!((nothing[9], nothing[10]), (1.0, LOG_SIGMA_RANGE.1));
         assert_eq!(Evidence { position_sigma: f64::NAN, ..e }.features()[10], LOG_SIGMA_RANGE.1);
         // Plain mode has no labels, so no margin.
         assert_eq!(Evidence { semantic_agreement: None, ..e }.features()[11], 0.0);

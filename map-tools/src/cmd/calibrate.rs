@@ -56,7 +56,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         semantic: fit_model(&semantic, args.l2).context("fitting the semantic model")?,
         geometric: fit_model(&geometric, args.l2).context("fitting the geometric model")?,
     };
-    let out_of_fold = out_of_fold_confidences(&rows, args.folds, args.l2)?;
+    let out_of_fold = out_of_fold_confidences(&rows, args.folds, args.l2, &model)?;
     let samples_by = |method: &str, conditions: &[&str], confidence_of: &dyn Fn(usize, &Row) -> f64| -> Vec<Sample> {
         rows.iter()
             .enumerate()
@@ -77,8 +77,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     // large error, while the calibrated confidences give its expectation smoothly.
     let threshold = (0..=100).map(|i| i as f64 / 100.0).find(|&t| {
         [&day_held_out, &night_held_out].iter().all(|s| {
-            integrity::at_threshold(s, t).wrong_coarse <= args.max_wrong
-                && expected_wrong_percent(s, t) <= args.max_wrong
+            let at = integrity::at_threshold(s, t);
+            at.wrong_coarse <= args.max_wrong && at.expected_wrong <= args.max_wrong
         })
     });
     let threshold = threshold.unwrap_or(1.0);
@@ -150,18 +150,6 @@ pub fn run(args: Args) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The share of the estimates reported at `threshold` that their own confidences expect to
-/// be wrong (the mean of `1 - confidence`), in percent.
-fn expected_wrong_percent(samples: &[Sample], threshold: f64) -> f64 {
-    let reported: Vec<f64> =
-        samples.iter().filter(|s| s.has_estimate && s.confidence >= threshold).map(|s| s.confidence).collect();
-    if reported.is_empty() {
-        0.0
-    } else {
-        100.0 * reported.iter().map(|c| 1.0 - c).sum::<f64>() / reported.len() as f64
-    }
-}
-
 /// The confidence `model` gives the row's estimate (0 without one).
 fn row_confidence(model: &ConfidenceModel, r: &Row) -> f64 {
     let evidence_model = if r.semantic { &model.semantic } else { &model.geometric };
@@ -169,18 +157,22 @@ fn row_confidence(model: &ConfidenceModel, r: &Row) -> f64 {
 }
 
 /// Each row's confidence under the models fitted without its fold: the sorted distinct
-/// seeds are dealt round-robin into `folds` folds (with one fold, the model fitted on all).
-fn out_of_fold_confidences(rows: &[Row], folds: usize, l2: f64) -> Result<Vec<f64>> {
+/// seeds are dealt round-robin into `folds` folds. With one fold, the confidences of
+/// `fitted`, the model fitted on all rows.
+fn out_of_fold_confidences(rows: &[Row], folds: usize, l2: f64, fitted: &ConfidenceModel) -> Result<Vec<f64>> {
     ensure!(folds >= 1, "--folds must be at least 1");
+    if folds == 1 {
+        return Ok(rows.iter().map(|r| row_confidence(fitted, r)).collect());
+    }
     let mut seeds: Vec<u64> = rows.iter().map(|r| r.seed).collect();
     seeds.sort_unstable();
     seeds.dedup();
     ensure!(folds <= seeds.len(), "--folds {folds} needs at least {folds} seeds; the studies hold {}", seeds.len());
-    let fold_of = |seed: u64| if folds == 1 { 0 } else { seeds.binary_search(&seed).unwrap_or(0) % folds };
+    let fold_of = |seed: u64| seeds.binary_search(&seed).unwrap_or(0) % folds;
     let mut out = vec![0.0; rows.len()];
     for fold in 0..folds {
         let train = |semantic: bool| -> Vec<&Row> {
-            rows.iter().filter(|r| r.semantic == semantic && (folds == 1 || fold_of(r.seed) != fold)).collect()
+            rows.iter().filter(|r| r.semantic == semantic && fold_of(r.seed) != fold).collect()
         };
         let model = ConfidenceModel {
             semantic: fit_model(&train(true), l2)
@@ -195,4 +187,57 @@ fn out_of_fold_confidences(rows: &[Row], folds: usize, l2: f64) -> Result<Vec<f6
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use semloc::pipeline::integrity::NUM_FEATURES;
+    use semloc::rng::SplitMix64;
+
+    /// Estimates whose correctness follows `sigma(2 x0 - 1)`, over seeds 1-4, each mode.
+    fn rows() -> Vec<Row> {
+        let mut rng = SplitMix64::new(11);
+        let mut rows = Vec::new();
+        for i in 0..4000 {
+            let mut features = [0.0; NUM_FEATURES];
+            features[0] = rng.normal();
+            let right = rng.next_f64() < 1.0 / (1.0 + (1.0 - 2.0 * features[0]).exp());
+            rows.push(Row {
+                method: "semloc semantic".into(),
+                size: "small".into(),
+                seed: 1 + (i / 2 % 4) as u64,
+                condition: "dusk".into(),
+                has_estimate: true,
+                estimate_error: if right { (0.1, 0.5) } else { (80.0, 3.0) },
+                confidence: 0.0,
+                semantic: i % 2 == 0,
+                features,
+                mahalanobis: None,
+            });
+        }
+        rows
+    }
+
+    #[test]
+    fn out_of_fold_confidences_come_from_models_fitted_without_the_rows_seeds() {
+        let rows = rows();
+        let by_mode = |semantic: bool| rows.iter().filter(|r| r.semantic == semantic).collect::<Vec<_>>();
+        let fitted = ConfidenceModel {
+            semantic: fit_model(&by_mode(true), 1e-3).unwrap(),
+            geometric: fit_model(&by_mode(false), 1e-3).unwrap(),
+        };
+        // One fold is the fitted model itself, without a second fit.
+        let in_sample = out_of_fold_confidences(&rows, 1, 1e-3, &fitted).unwrap();
+        for (c, r) in in_sample.iter().zip(&rows) {
+            assert_eq!(*c, row_confidence(&fitted, r));
+        }
+        // Two folds: each row judged by a model of the other seeds, close to the fitted
+        // one on this homogeneous data but not the same.
+        let held_out = out_of_fold_confidences(&rows, 2, 1e-3, &fitted).unwrap();
+        let largest = held_out.iter().zip(&in_sample).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(largest > 0.0 && largest < 0.05, "{largest}");
+        let err = out_of_fold_confidences(&rows, 5, 1e-3, &fitted).unwrap_err().to_string();
+        assert!(err.contains("--folds 5 needs at least 5 seeds"), "{err}");
+    }
 }

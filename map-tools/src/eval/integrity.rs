@@ -40,6 +40,10 @@ pub struct AtThreshold {
     pub wrong_coarse: f64,
     /// Reported poses beyond (0.5 m, 5 deg), percent of the reported.
     pub wrong_medium: f64,
+    /// The share of the reported poses that their own confidences expect to be beyond
+    /// (5 m, 10 deg), the mean of `1 - confidence`, percent: what `wrong_coarse` should
+    /// be if the confidences are calibrated, without its counting noise.
+    pub expected_wrong: f64,
     /// Queries reported within (5 m, 10 deg), percent of all queries.
     pub correct: f64,
 }
@@ -53,6 +57,11 @@ pub fn at_threshold(samples: &[Sample], threshold: f64) -> AtThreshold {
         reported: reported.len(),
         wrong_coarse: pct(reported.iter().filter(|s| !s.within(2)).count(), reported.len()),
         wrong_medium: pct(reported.iter().filter(|s| !s.within(1)).count(), reported.len()),
+        expected_wrong: if reported.is_empty() {
+            0.0
+        } else {
+            100.0 * reported.iter().map(|s| 1.0 - s.confidence).sum::<f64>() / reported.len() as f64
+        },
         correct: pct(reported.iter().filter(|s| s.within(2)).count(), samples.len()),
     }
 }
@@ -117,18 +126,19 @@ pub fn expected_calibration_error(bins: &[Bin]) -> f64 {
 /// A Markdown table of the trade-off at a few thresholds.
 pub fn tradeoff_markdown(name: &str, samples: &[Sample], thresholds: &[f64]) -> String {
     let mut md = format!(
-        "| {name}: min confidence | reported | wrong beyond (5 m, 10 deg) | wrong beyond (0.5 m, 5 deg) | localized within (5 m, 10 deg) |\n| --- | --- | --- | --- | --- |\n"
+        "| {name}: min confidence | reported | wrong beyond (5 m, 10 deg) | wrong beyond (0.5 m, 5 deg) | localized within (5 m, 10 deg) | wrong as the confidences expect |\n| --- | --- | --- | --- | --- | --- |\n"
     );
     for &t in thresholds {
         let a = at_threshold(samples, t);
         let _ = writeln!(
             md,
-            "| {t:.2} | {} of {} | {:.1} % | {:.1} % | {:.1} % |",
+            "| {t:.2} | {} of {} | {:.1} % | {:.1} % | {:.1} % | {:.1} % |",
             a.reported,
             samples.len(),
             a.wrong_coarse,
             a.wrong_medium,
-            a.correct
+            a.correct,
+            a.expected_wrong
         );
     }
     md
@@ -220,8 +230,12 @@ mod tests {
         assert_eq!(all.reported, 1000);
         assert!(strict.wrong_coarse < all.wrong_coarse && strict.correct < all.correct);
         assert!((strict.wrong_coarse - 5.0).abs() < 1e-9);
-        // An overconfident one is not.
+        // Calibrated, the confidences expect the share that is counted.
+        assert!((strict.expected_wrong - 5.0).abs() < 1e-9 && (all.expected_wrong - 50.0).abs() < 1e-9);
+        // An overconfident one is not: it expects 1 % wrong where half are.
         let over: Vec<Sample> = samples.iter().map(|s| Sample { confidence: 0.99, ..*s }).collect();
         assert!(expected_calibration_error(&reliability(&over, 10)) > 0.4);
+        let over_all = at_threshold(&over, 0.0);
+        assert!((over_all.expected_wrong - 1.0).abs() < 1e-9 && (over_all.wrong_coarse - 50.0).abs() < 1e-9);
     }
 }
