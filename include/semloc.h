@@ -62,6 +62,17 @@
 // Retrieval only: the pose of the best retrieved database image.
 #define SEMLOC_MODE_RETRIEVAL 2
 
+// The default `min_confidence`, for queries whose lighting is not known: it meets the
+// day and the night target (docs/accuracy.md).
+#define SEMLOC_DEFAULT_MIN_CONFIDENCE 0.91
+
+// The calibrated `min_confidence` of day queries: a caller who knows the lighting, as it
+// knows which k to use, sets it in the day localizer's configuration.
+#define SEMLOC_DAY_MIN_CONFIDENCE 0.79
+
+// The calibrated `min_confidence` of night queries (`night`, `night-rain`).
+#define SEMLOC_NIGHT_MIN_CONFIDENCE 0.91
+
 // Check every byte of the map (its sections' checksums and records) at open, O(n) in
 // the map's size; without it opening is O(1) (header, section table, sizes).
 #define SEMLOC_MAP_VERIFY 1
@@ -199,7 +210,9 @@ typedef struct semloc_config {
     // Lowe's ratio, in (0, 1]. Default 0.9.
     float ratio;
     // A pose is reported only with at least this confidence, in [0, 1]; below it the
-    // result is `SEMLOC_REJECTED` with the pose in `estimate`. Default 0.
+    // result is `SEMLOC_REJECTED` with the pose in `estimate`. Default
+    // `SEMLOC_DEFAULT_MIN_CONFIDENCE`; `SEMLOC_DAY_MIN_CONFIDENCE` and
+    // `SEMLOC_NIGHT_MIN_CONFIDENCE` when the lighting is known.
     double min_confidence;
     // RANSAC inlier threshold on the reprojection error, pixels (the candidates' and the
     // final RANSAC). Default 12.

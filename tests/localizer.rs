@@ -164,6 +164,39 @@ fn bad_configurations_are_refused() {
             SemanticWeighting::RelativeAgreement { full_weight_at: bad, falloff_power: 8, min_projected: 10 };
         assert!(refused(c), "full_weight_at {bad}");
     }
+    for bad in [-0.1, 1.5, f64::NAN] {
+        let mut c = config(1, Mode::Semantic);
+        c.min_confidence = bad;
+        assert!(refused(c), "min_confidence {bad}");
+    }
+}
+
+/// A threshold set between queries, as a caller does for a night query, decides which
+/// estimates are reported and changes nothing else; a bad one is refused and kept out.
+#[test]
+fn the_acceptance_threshold_can_change_between_queries() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let mut localizer = Localizer::new(&map, config(1, Mode::Semantic)).unwrap();
+    let mut estimated = 0;
+    for q in &tiny.queries {
+        localizer.set_min_confidence(0.0).unwrap();
+        let lenient = localizer.localize(&common::query(q)).unwrap();
+        localizer.set_min_confidence(1.0).unwrap();
+        let strict = localizer.localize(&common::query(q)).unwrap();
+        assert_eq!((lenient.estimate, lenient.confidence), (strict.estimate, strict.confidence));
+        if lenient.estimate.is_some() {
+            estimated += 1;
+            assert!(lenient.success(), "{:?}", lenient.status);
+            assert_eq!(strict.success(), lenient.confidence >= 1.0, "reported below the threshold");
+        }
+        for bad in [-0.5, 1.01, f64::NAN] {
+            assert!(localizer.set_min_confidence(bad).is_err(), "{bad}");
+        }
+        let again = localizer.localize(&common::query(q)).unwrap();
+        assert_eq!(again.status, strict.status, "a refused threshold leaves the last one");
+    }
+    assert!(estimated > 0);
 }
 
 #[test]

@@ -16,6 +16,15 @@ pub const SEMLOC_MODE_PLAIN: u32 = 1;
 /// Retrieval only: the pose of the best retrieved database image.
 pub const SEMLOC_MODE_RETRIEVAL: u32 = 2;
 
+/// The default `min_confidence`, for queries whose lighting is not known: it meets the
+/// day and the night target (docs/accuracy.md).
+pub const SEMLOC_DEFAULT_MIN_CONFIDENCE: f64 = 0.93;
+/// The calibrated `min_confidence` of day queries: a caller who knows the lighting, as it
+/// knows which k to use, sets it in the day localizer's configuration.
+pub const SEMLOC_DAY_MIN_CONFIDENCE: f64 = 0.73;
+/// The calibrated `min_confidence` of night queries (`night`, `night-rain`).
+pub const SEMLOC_NIGHT_MIN_CONFIDENCE: f64 = 0.93;
+
 /// A localizer's configuration. Fill it with `semloc_config_default`, change what you
 /// need, pass it to `semloc_localizer_new` (which copies it). Flags are `uint8_t`, 0 or 1.
 #[repr(C)]
@@ -32,7 +41,9 @@ pub struct semloc_config {
     /// Lowe's ratio, in (0, 1]. Default 0.9.
     pub ratio: f32,
     /// A pose is reported only with at least this confidence, in [0, 1]; below it the
-    /// result is `SEMLOC_REJECTED` with the pose in `estimate`. Default 0.
+    /// result is `SEMLOC_REJECTED` with the pose in `estimate`. Default
+    /// `SEMLOC_DEFAULT_MIN_CONFIDENCE`; `SEMLOC_DAY_MIN_CONFIDENCE` and
+    /// `SEMLOC_NIGHT_MIN_CONFIDENCE` when the lighting is known.
     pub min_confidence: f64,
     /// RANSAC inlier threshold on the reprojection error, pixels (the candidates' and the
     /// final RANSAC). Default 12.
@@ -160,5 +171,21 @@ impl semloc_config {
         c.prior.override_confidence = self.prior_override_confidence;
         c.prior.fallback = self.prior_fallback == 1;
         Ok((c, self.max_label_pixels as usize))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use runtime::pipeline::config::{DEFAULT_DAY_MIN_CONFIDENCE, DEFAULT_MIN_CONFIDENCE, DEFAULT_NIGHT_MIN_CONFIDENCE};
+
+    use super::*;
+
+    #[test]
+    fn the_c_thresholds_are_the_runtimes() {
+        // cbindgen writes literals only, so the header's values are restated here.
+        assert_eq!(SEMLOC_DEFAULT_MIN_CONFIDENCE, DEFAULT_MIN_CONFIDENCE);
+        assert_eq!(SEMLOC_DAY_MIN_CONFIDENCE, DEFAULT_DAY_MIN_CONFIDENCE);
+        assert_eq!(SEMLOC_NIGHT_MIN_CONFIDENCE, DEFAULT_NIGHT_MIN_CONFIDENCE);
+        assert_eq!(semloc_config::default().min_confidence, DEFAULT_MIN_CONFIDENCE);
     }
 }

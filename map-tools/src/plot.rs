@@ -370,8 +370,8 @@ pub struct Panel<'a> {
     pub series: &'a [Series],
     /// Draw `y = x` in grey (the ideal of a reliability diagram).
     pub diagonal: bool,
-    /// A vertical grey line at this x with its legend text (a chosen threshold).
-    pub marker: Option<(f64, &'a str)>,
+    /// Vertical grey lines at these x, each with its legend text (chosen thresholds).
+    pub markers: &'a [(f64, &'a str)],
     /// Draw the legend (in the lower left corner).
     pub legend: bool,
 }
@@ -390,7 +390,7 @@ pub fn line_chart_png(
     series: &[Series],
     diagonal: bool,
 ) -> Result<()> {
-    let panel = Panel { title, x_label, y_label, x_range, y_range, series, diagonal, marker: None, legend: true };
+    let panel = Panel { title, x_label, y_label, x_range, y_range, series, diagonal, markers: &[], legend: true };
     panels_png(path, None, &[panel], (1000, 650))
 }
 
@@ -418,7 +418,7 @@ fn draw_panel<'b>(
     area: &DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
     panel: &Panel<'_>,
 ) -> std::result::Result<(), DrawingAreaErrorKind<<BitMapBackend<'b> as DrawingBackend>::ErrorType>> {
-    let Panel { title, x_label, y_label, x_range, y_range, series, diagonal, marker, legend } = *panel;
+    let Panel { title, x_label, y_label, x_range, y_range, series, diagonal, markers, legend } = *panel;
     let mut chart = ChartBuilder::on(area)
         .caption(title, (FONT, 20))
         .margin(20)
@@ -445,8 +445,10 @@ fn draw_panel<'b>(
             .label("ideal")
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], grey.stroke_width(1)));
     }
-    if let Some((x, text)) = marker {
-        let dark = RGBColor(90, 90, 90);
+    for (i, &(x, text)) in markers.iter().enumerate() {
+        // Darker for each further marker, so that two thresholds stay apart in the legend.
+        let shade = 110u8.saturating_sub(50 * i as u8);
+        let dark = RGBColor(shade, shade, shade);
         chart
             .draw_series(LineSeries::new([(x, y_range.0), (x, y_range.1)], dark.stroke_width(2)))?
             .label(text)

@@ -206,8 +206,10 @@ pub struct LocalizerConfig {
     pub confidence: ConfidenceModel,
     /// A final pose is reported only with at least this confidence; below it the result is
     /// `Status::Rejected` and the pose stays in `Localization::estimate`. 0 reports every
-    /// pose with enough inliers. Default [`DEFAULT_MIN_CONFIDENCE`] (docs/accuracy.md shows
-    /// the trade-off).
+    /// pose with enough inliers. Default [`DEFAULT_MIN_CONFIDENCE`], for a query whose
+    /// lighting is not known; a caller who knows it, as it knows which k to use, sets
+    /// [`DEFAULT_DAY_MIN_CONFIDENCE`] or [`DEFAULT_NIGHT_MIN_CONFIDENCE`]
+    /// (`Localizer::set_min_confidence`; docs/accuracy.md shows the trade-off). In [0, 1].
     pub min_confidence: f64,
     /// How position priors gate retrieval and check the final pose.
     pub prior: PriorOptions,
@@ -284,31 +286,43 @@ impl Default for LocalizerConfig {
     }
 }
 
-/// The default acceptance threshold: on the calibration worlds (seeds 1-6), the smallest
-/// confidence at which at most 1 % of semloc's semantic poses are beyond (5 m, 10 deg), by
-/// day and by night, counted and as the poses' own confidences expect, each pose judged by
-/// the model fitted on the other half of the seeds (`map-tools calibrate`, docs/accuracy.md).
-pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.91;
+/// The default acceptance threshold by day: on the calibration worlds, the smallest
+/// confidence at which at most 0.8 % of semloc's semantic day poses are beyond (5 m,
+/// 10 deg), counted and as the poses' own confidences expect, each pose judged by the model
+/// fitted on the other half of the seeds (`map-tools calibrate --max-wrong 0.8`). The 0.2
+/// points below the 1 % target are a margin for the sampling noise of a threshold chosen
+/// at its edge (docs/accuracy.md).
+pub const DEFAULT_DAY_MIN_CONFIDENCE: f64 = 0.73;
+
+/// The default acceptance threshold at night (`night` and `night-rain`), chosen as
+/// [`DEFAULT_DAY_MIN_CONFIDENCE`] is on the night poses.
+pub const DEFAULT_NIGHT_MIN_CONFIDENCE: f64 = 0.93;
+
+/// The default acceptance threshold of [`LocalizerConfig::min_confidence`], for a query
+/// whose lighting is not known: it must meet the day and the night target, so it is the
+/// larger of [`DEFAULT_DAY_MIN_CONFIDENCE`] and [`DEFAULT_NIGHT_MIN_CONFIDENCE`].
+pub const DEFAULT_MIN_CONFIDENCE: f64 = DEFAULT_DAY_MIN_CONFIDENCE.max(DEFAULT_NIGHT_MIN_CONFIDENCE);
 
 /// Largest inlier set of a final-RANSAC local optimization by default (see
 /// [`LocalizerConfig::final_ransac`]). Pools below it are unaffected.
 pub const FINAL_LO_MAX_INLIERS: u32 = 1000;
 
 /// The default confidence model (see [`LocalizerConfig::confidence`]): fitted by
-/// `map-tools calibrate --queries STUDY/queries.csv` on the small and medium generated
-/// worlds of seeds 1-6 (`map-tools study --sizes small,medium --seeds 1-6`), 11,707
-/// estimates; checked on seeds 7-18 in docs/accuracy.md.
+/// `map-tools calibrate --queries A/queries.csv --queries B/queries.csv` on the small and
+/// medium generated worlds of seeds 1-6 and 19-30 (`map-tools study --sizes small,medium
+/// --seeds 1-6 --out A`, and `--seeds 19-30 --out B`), 35,264 estimates; checked on seeds
+/// 7-18 in docs/accuracy.md.
 #[rustfmt::skip]
 pub const DEFAULT_CONFIDENCE: ConfidenceModel = ConfidenceModel {
     semantic: LogisticModel {
-        bias: -0.7210367958716808,
-        weights: [-1.4347088178485492, 7.603411695021155, 14.619777242650828, 3.491174408656172, -0.4189335979541793, -0.8379967066333459, 0.0, -1.4597974813967338, 0.4474497696446784, -4.699016185597176, -1.0179550872746044, 4.421336837167985],
-        reference: [4.998968612808976, 0.8487035849083566, 0.28555556812013594, 0.8419022681781344, 0.14048010423079982, 0.06646031032291522, 0.0, 2.753659211151928, 0.7750120143096091, 0.07298608410693849, -4.310745192110989, 0.22468215930935753],
+        bias: 0.09499618260802294,
+        weights: [-1.533881447335586, 8.111209170316814, 22.352132672372303, 3.2481545318172693, -0.6295910179983949, -0.8240749830384144, 0.0, -1.4952933910328818, -0.007211284682886363, -9.134865579766606, -0.7286891510094996, 4.125312881128565],
+        reference: [5.0452808214041855, 0.8544192151747275, 0.29126330983803167, 0.841803354885025, 0.13030026626103813, 0.06611815628623954, 0.0, 2.759404633487946, 0.7799403240620224, 0.07287223622152474, -4.33401449119135, 0.2173270200964454],
     },
     geometric: LogisticModel {
-        bias: 1.9116821650312723,
-        weights: [-1.3835870009568794, 6.224758931656681, 16.273705128524536, 0.0, -1.314474338652938, -1.3144743386184137, 0.0, -1.1158412301798006, -0.5752202171371842, -6.12287954346196, -1.2764460663908146, 0.0],
-        reference: [5.03063533431766, 0.8601210437516121, 0.28818002491692785, 0.0, 0.11331938855339302, 0.11331938855339323, 0.0, 2.7681445621155745, 0.7850666861999268, 0.07287176311214376, -4.332987788806846, 0.0],
+        bias: 2.923711151503241,
+        weights: [-1.387148396109942, 6.876592646607327, 22.298972453295704, 0.0, -1.4248528321689047, -1.424852832097892, 0.0, -1.1658981387552039, -0.698371025887559, -13.566468156267705, -0.881107424670993, 0.0],
+        reference: [5.065436399735586, 0.8619522908473743, 0.29298819823921907, 0.0, 0.11140357234185143, 0.11140357234185155, 0.0, 2.7699980868999843, 0.7863492751942066, 0.07275343273757957, -4.348574552747341, 0.0],
     },
 };
 

@@ -183,6 +183,16 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Localizer<D, M> {
         self.config.k = k.clamp(1, self.config.capacities.max_candidates);
     }
 
+    /// Changes the acceptance threshold for later queries (see
+    /// [`LocalizerConfig::min_confidence`]), as [`Self::set_k`] changes k: for example
+    /// [`crate::pipeline::config::DEFAULT_NIGHT_MIN_CONFIDENCE`] for a night query. An error,
+    /// and no change, unless `min_confidence` is in [0, 1].
+    pub fn set_min_confidence(&mut self, min_confidence: f64) -> Result<(), SetupError> {
+        check_min_confidence(min_confidence)?;
+        self.config.min_confidence = min_confidence;
+        Ok(())
+    }
+
     /// The matching kernel in use (SIMD or scalar).
     pub fn kernel(&self) -> Kernel {
         self.prepared.kernel()
@@ -446,8 +456,17 @@ fn validate_config(config: &mut LocalizerConfig) -> Result<(), SetupError> {
     {
         return Err(SetupError::Config("semantic_weighting.full_weight_at must be in (0, 1]"));
     }
+    check_min_confidence(config.min_confidence)?;
     config.k = config.k.clamp(1, config.capacities.max_candidates);
     Ok(())
+}
+
+fn check_min_confidence(min_confidence: f64) -> Result<(), SetupError> {
+    if (0.0..=1.0).contains(&min_confidence) {
+        Ok(())
+    } else {
+        Err(SetupError::Config("min_confidence must be in [0, 1]"))
+    }
 }
 
 /// A pose in the map's local frame (`X_local = X_world - origin`) moved to the world frame.

@@ -23,9 +23,10 @@ pub struct Args {
     /// trade-off), integrity_curve.png, reliability.png.
     #[arg(long, value_name = "DIR", default_value = "calibration")]
     pub out: PathBuf,
-    /// The threshold is the smallest confidence at which at most this percentage of the
-    /// reported poses of the reference method is beyond (5 m, 10 deg), by day and by night:
-    /// counted, and as expected from their confidences (the mean of 1 - confidence).
+    /// The day threshold is the smallest confidence at which at most this percentage of the
+    /// reference method's reported day poses is beyond (5 m, 10 deg): counted, and as
+    /// expected from their confidences (the mean of 1 - confidence); the night threshold
+    /// likewise; the threshold for a query of unknown lighting is the larger.
     #[arg(long, value_name = "PERCENT", default_value_t = 1.0)]
     pub max_wrong: f64,
     /// The method whose reported poses choose the threshold.
@@ -75,13 +76,18 @@ pub fn run(args: Args) -> Result<ExitCode> {
     // Both the counted and the expected share must hold: a group with a handful of
     // confident wrong poses (the tuning seeds' nights have four) counts its rate with a
     // large error, while the calibrated confidences give its expectation smoothly.
-    let threshold = (0..=100).map(|i| i as f64 / 100.0).find(|&t| {
-        [&day_held_out, &night_held_out].iter().all(|s| {
-            let at = integrity::at_threshold(s, t);
-            at.wrong_coarse <= args.max_wrong && at.expected_wrong <= args.max_wrong
-        })
-    });
-    let threshold = threshold.unwrap_or(1.0);
+    let threshold_of = |s: &[Sample]| {
+        (0..=100)
+            .map(|i| i as f64 / 100.0)
+            .find(|&t| {
+                let at = integrity::at_threshold(s, t);
+                at.wrong_coarse <= args.max_wrong && at.expected_wrong <= args.max_wrong
+            })
+            .unwrap_or(1.0)
+    };
+    let (day_threshold, night_threshold) = (threshold_of(&day_held_out), threshold_of(&night_held_out));
+    // A query whose lighting the caller does not know must meet both.
+    let threshold = day_threshold.max(night_threshold);
 
     let mut md = String::new();
     let _ = writeln!(
@@ -97,20 +103,19 @@ pub fn run(args: Args) -> Result<ExitCode> {
         model_source("semantic", &model.semantic),
         model_source("geometric", &model.geometric)
     );
+    let judged = if args.folds > 1 {
+        format!(
+            "each estimate judged by the model fitted on the other {} of {} folds of seeds",
+            args.folds - 1,
+            args.folds
+        )
+    } else {
+        "in-sample".to_string()
+    };
     let _ = writeln!(
         md,
-        "Default `min_confidence`: **{threshold:.2}**, the smallest threshold at which at most {} % of `{}`'s reported poses are beyond (5 m, 10 deg) by day and by night, counted and as their confidences expect, {}.\n",
-        args.max_wrong,
-        args.reference,
-        if args.folds > 1 {
-            format!(
-                "each estimate judged by the model fitted on the other {} of {} folds of seeds",
-                args.folds - 1,
-                args.folds
-            )
-        } else {
-            "in-sample".to_string()
-        }
+        "Default thresholds: the smallest at which at most {} % of `{}`'s reported poses are beyond (5 m, 10 deg), counted and as their confidences expect, {judged}: by day **{day_threshold:.2}**, by night **{night_threshold:.2}**, and for a query of unknown lighting, which must meet both, **{threshold:.2}**.\n\n```rust\npub const DEFAULT_MIN_CONFIDENCE: f64 = {threshold:.2};\npub const DEFAULT_DAY_MIN_CONFIDENCE: f64 = {day_threshold:.2};\npub const DEFAULT_NIGHT_MIN_CONFIDENCE: f64 = {night_threshold:.2};\n```\n",
+        args.max_wrong, args.reference,
     );
     let mut methods: Vec<String> = Vec::new();
     for r in &rows {
@@ -138,12 +143,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
         md.push_str(&integrity::tradeoff_markdown(
             &format!("{} ({label})", args.reference),
             s,
-            &[0.0, 0.5, threshold, 0.9],
+            &[0.0, 0.5, day_threshold, night_threshold, 0.9],
         ));
         md.push('\n');
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    integrity::write_plots(&args.out, &sets, Some(threshold))?;
+    integrity::write_plots(&args.out, &sets, &[("day", day_threshold), ("night", night_threshold)])?;
     let path = args.out.join("model.md");
     std::fs::write(&path, &md).with_context(|| format!("writing {}", path.display()))?;
     println!("{md}");

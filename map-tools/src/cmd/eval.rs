@@ -194,7 +194,7 @@ fn integrity_report(
     }
     print!("\n{md}");
     if let Some(dir) = &args.out {
-        integrity::write_plots(dir, &sets, None)?;
+        integrity::write_plots(dir, &sets, &[])?;
         let path = dir.join("integrity.md");
         std::fs::write(&path, &md).with_context(|| format!("writing {}", path.display()))?;
         eprintln!("wrote integrity.md, integrity_curve.png, reliability.png to {}", dir.display());

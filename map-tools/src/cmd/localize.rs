@@ -1,6 +1,6 @@
 //! `map-tools localize`: localize a batch of queries against a map.
 
-use std::collections::HashSet;
+use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -17,7 +17,7 @@ use crate::export::text::{write_geodetic_poses, write_poses};
 use crate::import::text::read_conditions;
 use crate::localize::method::MethodArgs;
 use crate::localize::priors::{PriorFrameArg, attach_priors, map_geo, odometry_by_target, parse_sigma, read_priors};
-use crate::localize::{LoadedQuery, QuerySources, debug, load_queries, stats_json};
+use crate::localize::{LoadedQuery, QuerySources, Thresholds, debug, load_queries, stats_json};
 
 /// Arguments of `map-tools localize`.
 #[derive(clap::Args, Debug)]
@@ -67,7 +67,8 @@ pub struct Args {
     /// for large feature sets (e.g. SuperPoint 4096 at k = 50), 0 = unlimited.
     #[arg(long, value_name = "PAIRS")]
     pub matching_budget: Option<u64>,
-    /// `name condition` per line, for `--night-k` (default: DATASET/conditions.txt).
+    /// `name condition` per line, for `--night-k` and `--night-min-confidence` (default:
+    /// DATASET/conditions.txt).
     #[arg(long, value_name = "FILE")]
     pub conditions: Option<PathBuf>,
     /// Worker threads of the localizer.
@@ -96,10 +97,17 @@ pub struct Args {
     #[arg(long, value_name = "N", default_value_t = usize::MAX, hide_default_value = true)]
     pub debug_limit: usize,
     /// Report a pose only from this confidence on (below it the query is `rejected`: left
-    /// out of the poses, kept in --stats and the debug pictures). Default: the library's
-    /// (`LocalizerConfig::min_confidence`, see docs/accuracy.md).
+    /// out of the poses, kept in --stats and the debug pictures), in [0, 1]. Default: when
+    /// the query's lighting is known (`--night-k` or `--night-min-confidence` read the
+    /// conditions, and the query is listed there), the library's threshold for it
+    /// (`DEFAULT_DAY_MIN_CONFIDENCE` or `DEFAULT_NIGHT_MIN_CONFIDENCE`); otherwise the one
+    /// for an unknown lighting (`LocalizerConfig::min_confidence`); see docs/accuracy.md.
     #[arg(long, value_name = "C")]
     pub min_confidence: Option<f64>,
+    /// `--min-confidence` for night queries (night as for `--night-k`). Default:
+    /// `--min-confidence` if given, else `DEFAULT_NIGHT_MIN_CONFIDENCE`.
+    #[arg(long, value_name = "C")]
+    pub night_min_confidence: Option<f64>,
     /// Position priors of the queries: a text file (`name x y z sigma_h sigma_v`, map
     /// frame), a COLMAP database (`.db`: the classic `prior_t*` columns or the
     /// `pose_priors` table), or a kapture folder with `sensors/records_gnss.txt` (WGS84 or
@@ -232,12 +240,20 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
             println!("priors: {attached} of {} queries have one ({})", loaded.len(), source.display());
         }
     }
-    let localizer = Localizer::new(&map, config(args, mode)).context("building the localizer")?;
-    let night = night_queries(args, ds.as_ref())?;
-    let k_of = |name: &str| {
-        // The conditions file may name queries as the list does or as the submission does.
-        let is_night = night.contains(name) || night.contains(args.submission_names.apply(name));
-        if is_night { args.night_k.unwrap_or(args.k) } else { args.k }
+    let localizer = Localizer::new(&map, config(args, mode)?).context("building the localizer")?;
+    let lighting = query_lighting(args, ds.as_ref())?;
+    // The conditions file may name queries as the list does or as the submission does.
+    let lighting_of =
+        |name: &str| lighting.get(name).or_else(|| lighting.get(args.submission_names.apply(name))).copied();
+    let k_of = |name: &str| match lighting_of(name) {
+        Some(Lighting::Night) => args.night_k.unwrap_or(args.k),
+        _ => args.k,
+    };
+    let thresholds = Thresholds::from_flags(args.min_confidence, args.night_min_confidence)?;
+    let min_confidence_of = |name: &str| match lighting_of(name) {
+        Some(Lighting::Day) => thresholds.day,
+        Some(Lighting::Night) => thresholds.night,
+        None => thresholds.unknown,
     };
 
     let bar = if verbose { ProgressBar::new(loaded.len() as u64) } else { ProgressBar::hidden() }.with_style(
@@ -281,6 +297,7 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
         let mut tracker = Tracker::new(localizer, TrackerOptions::default());
         for (qi, q) in loaded.iter().enumerate() {
             tracker.localizer().set_k(k_of(&q.name));
+            tracker.localizer().set_min_confidence(min_confidence_of(&q.name))?;
             // A step counts only from the frame just before this one in the list.
             let previous = qi.checked_sub(1).map(|p| loaded[p].name.as_str());
             let motion = odometry.get(&q.name).filter(|(from, _)| Some(from.as_str()) == previous).map(|(_, m)| *m);
@@ -292,6 +309,7 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
         let mut localizer = localizer;
         for (qi, q) in loaded.iter().enumerate() {
             localizer.set_k(k_of(&q.name));
+            localizer.set_min_confidence(min_confidence_of(&q.name))?;
             let result = localizer.localize(&q.as_query());
             record(qi, q, &result)?;
         }
@@ -333,7 +351,7 @@ fn query_sources(args: &Args, ds: Option<&DatasetPaths>, mode: Mode) -> Result<Q
 }
 
 /// The localizer configuration of the flags.
-fn config(args: &Args, mode: Mode) -> LocalizerConfig {
+fn config(args: &Args, mode: Mode) -> Result<LocalizerConfig> {
     let mut config = LocalizerConfig::default();
     config.mode = mode;
     config.k = args.k;
@@ -344,26 +362,32 @@ fn config(args: &Args, mode: Mode) -> LocalizerConfig {
     if let Some(pairs) = args.matching_budget {
         config.matching_budget_pairs = if pairs == 0 { u64::MAX } else { pairs };
     }
-    if let Some(c) = args.min_confidence {
-        config.min_confidence = c;
-    }
-    config
+    config.min_confidence = Thresholds::from_flags(args.min_confidence, args.night_min_confidence)?.unknown;
+    Ok(config)
 }
 
-/// The night queries, for `--night-k`.
-fn night_queries(args: &Args, ds: Option<&DatasetPaths>) -> Result<HashSet<String>> {
-    if args.night_k.is_none() {
-        return Ok(HashSet::new());
+/// Whether a query was taken by day or at night, as the conditions file says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Lighting {
+    Day,
+    Night,
+}
+
+/// The lighting of the queries the conditions file lists, for `--night-k` and
+/// `--night-min-confidence` (empty without either).
+fn query_lighting(args: &Args, ds: Option<&DatasetPaths>) -> Result<HashMap<String, Lighting>> {
+    if args.night_k.is_none() && args.night_min_confidence.is_none() {
+        return Ok(HashMap::new());
     }
-    let path = args
-        .conditions
-        .clone()
-        .or_else(|| ds.map(|d| d.conditions.clone()))
-        .context("--night-k needs --conditions FILE (or --dataset DIR with conditions.txt)")?;
+    let path = args.conditions.clone().or_else(|| ds.map(|d| d.conditions.clone())).context(
+        "--night-k and --night-min-confidence need --conditions FILE (or --dataset DIR with conditions.txt)",
+    )?;
     Ok(read_conditions(&path)?
         .into_iter()
-        .filter(|(_, c)| NIGHT_CONDITIONS.contains(&c.as_str()))
-        .map(|(name, _)| name)
+        .map(|(name, c)| {
+            let lighting = if NIGHT_CONDITIONS.contains(&c.as_str()) { Lighting::Night } else { Lighting::Day };
+            (name, lighting)
+        })
         .collect())
 }
 

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use semloc::pipeline::LocalizerConfig;
 
+use crate::localize::Thresholds;
 use crate::study::{self, StudyMethod, StudyOptions};
 use crate::synth::Size;
 
@@ -35,8 +36,14 @@ pub struct Args {
     #[arg(long)]
     pub keep_worlds: bool,
     /// Report poses only from this confidence on (the localizer's --min-confidence).
+    /// Default: each query its lighting's (`DEFAULT_DAY_MIN_CONFIDENCE`,
+    /// `DEFAULT_NIGHT_MIN_CONFIDENCE`).
     #[arg(long, value_name = "C")]
     pub min_confidence: Option<f64>,
+    /// `--min-confidence` for the night queries. Default: `--min-confidence` if given,
+    /// else `DEFAULT_NIGHT_MIN_CONFIDENCE`.
+    #[arg(long, value_name = "C")]
+    pub night_min_confidence: Option<f64>,
     /// Also run semloc's semantic and plain modes with the worlds' GNSS priors and in
     /// sequence mode (odometry through the tracker).
     #[arg(long)]
@@ -46,11 +53,12 @@ pub struct Args {
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<ExitCode> {
     let seeds = study::parse_seeds(&args.seeds).context("--seeds")?;
+    let thresholds = Thresholds::from_flags(args.min_confidence, args.night_min_confidence)?;
     let mut base = LocalizerConfig::default();
     if let Some(c) = args.min_confidence {
         base.min_confidence = c;
     }
-    let min_confidence = base.min_confidence;
+    let (day_min_confidence, night_min_confidence) = (thresholds.day, thresholds.night);
     let options = StudyOptions {
         sizes: args.sizes.clone(),
         seeds: seeds.clone(),
@@ -66,6 +74,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
         jobs: args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         worlds_dir: study::worlds_dir(&args.out),
         keep_worlds: args.keep_worlds,
+        day_min_confidence,
+        night_min_confidence,
         base,
     };
     let started = std::time::Instant::now();
@@ -77,12 +87,17 @@ pub fn run(args: Args) -> Result<ExitCode> {
         study::report::seed_ranges(&seeds),
         sizes.join(","),
         args.seeds,
-        args.min_confidence.map_or(String::new(), |c| format!(" --min-confidence {c}")),
+        args.min_confidence.map_or(String::new(), |c| format!(" --min-confidence {c}"))
+            + &args.night_min_confidence.map_or(String::new(), |c| format!(" --night-min-confidence {c}")),
         args.k,
         args.night_k
     );
+    let header = format!(
+        "{header}Poses are reported from a confidence of {day_min_confidence:.2} by day and {night_min_confidence:.2} at night.\n"
+    );
     let pairs = [("semloc semantic", "semloc plain"), ("paper semantic", "paper non-semantic")];
-    let md = study::report::write(&args.out, &records, &header, &pairs, min_confidence)?;
+    let thresholds = [("day", day_min_confidence), ("night", night_min_confidence)];
+    let md = study::report::write(&args.out, &records, &header, &pairs, &thresholds)?;
     println!("{md}");
     println!(
         "{} records in {:.0} s; tables in {}",

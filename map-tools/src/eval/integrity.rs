@@ -145,10 +145,10 @@ pub fn tradeoff_markdown(name: &str, samples: &[Sample], thresholds: &[f64]) -> 
 }
 
 /// Draws `integrity_curve.png` (two panels against the confidence threshold: the
-/// reported poses that are wrong, and the queries localized correctly; `threshold`, the
-/// chosen one, marked) and `reliability.png` (observed share correct against predicted
+/// reported poses that are wrong, and the queries localized correctly; each of
+/// `thresholds`, named, marked) and `reliability.png` (observed share correct against predicted
 /// confidence, with the diagonal) for each named set of samples, into `dir`.
-pub fn write_plots(dir: &Path, sets: &[(String, Vec<Sample>)], threshold: Option<f64>) -> Result<()> {
+pub fn write_plots(dir: &Path, sets: &[(String, Vec<Sample>)], thresholds: &[(&str, f64)]) -> Result<()> {
     let (mut wrong, mut correct) = (Vec::new(), Vec::new());
     for (i, (name, samples)) in sets.iter().enumerate() {
         let c = curve(samples);
@@ -159,8 +159,8 @@ pub fn write_plots(dir: &Path, sets: &[(String, Vec<Sample>)], threshold: Option
     // The wrong rate is a few percent: zoom on it.
     let top = wrong.iter().flat_map(|s| s.points.iter().map(|p| p.1)).fold(0.0f64, f64::max);
     let wrong_top = ((top / 5.0).ceil() * 5.0).clamp(5.0, 100.0);
-    let label = threshold.map(|t| format!("chosen threshold {t:.2}"));
-    let marker = threshold.zip(label.as_deref());
+    let labels: Vec<String> = thresholds.iter().map(|(name, t)| format!("{name} threshold {t:.2}")).collect();
+    let markers: Vec<(f64, &str)> = thresholds.iter().zip(&labels).map(|((_, t), l)| (*t, l.as_str())).collect();
     let panel = |title, y_label, y_range, series, legend| plot::Panel {
         title,
         x_label: "minimum confidence",
@@ -169,7 +169,7 @@ pub fn write_plots(dir: &Path, sets: &[(String, Vec<Sample>)], threshold: Option
         y_range,
         series,
         diagonal: false,
-        marker,
+        markers: &markers,
         legend,
     };
     plot::panels_png(

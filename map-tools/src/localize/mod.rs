@@ -4,6 +4,7 @@
 pub mod debug;
 pub mod method;
 pub mod priors;
+mod thresholds;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -23,6 +24,8 @@ use crate::import::hloc_features::HlocFeatures;
 use crate::import::labels::{LabelFormat, label_path, read_label_png};
 use crate::import::text::{read_pairs, read_queries_with_intrinsics};
 use crate::model::{DescriptorData, LabelImage};
+
+pub use thresholds::Thresholds;
 
 /// One query with everything the localizer needs, loaded before the timed loop.
 #[derive(Clone, Debug)]

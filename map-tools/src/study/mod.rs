@@ -100,6 +100,10 @@ pub struct StudyOptions {
     pub worlds_dir: PathBuf,
     /// Keep every generated world and its map.
     pub keep_worlds: bool,
+    /// Acceptance threshold of the day queries.
+    pub day_min_confidence: f64,
+    /// Acceptance threshold of the night queries.
+    pub night_min_confidence: f64,
     /// Configuration applied to every localizer before the method's flags.
     pub base: LocalizerConfig,
 }
@@ -226,6 +230,8 @@ pub fn run_world(size: Size, seed: u64, options: &StudyOptions, progress: &dyn F
             let condition = conditions.get(&q.name).cloned().unwrap_or_default();
             let night = NIGHT_CONDITIONS.contains(&condition.as_str());
             tracker.localizer().set_k(if night { options.night_k } else { options.k });
+            let min_confidence = if night { options.night_min_confidence } else { options.day_min_confidence };
+            tracker.localizer().set_min_confidence(min_confidence).context("the acceptance threshold")?;
             let result = match method.priors {
                 PriorUse::None => tracker.localizer().localize(&Query { prior: None, ..q.as_query() }),
                 PriorUse::Gnss => tracker.localizer().localize(&q.as_query()),

@@ -417,13 +417,13 @@ pub fn per_seed_csv(records: &[QueryRecord]) -> String {
 }
 
 /// Writes `table.md` (every table), `per_seed.csv`, `queries.csv` and the integrity and
-/// reliability plots (`min_confidence` marked) into `dir`.
+/// reliability plots (the named `thresholds` marked) into `dir`.
 pub fn write(
     dir: &Path,
     records: &[QueryRecord],
     header: &str,
     pairs: &[(&str, &str)],
-    min_confidence: f64,
+    thresholds: &[(&str, f64)],
 ) -> Result<String> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut md = String::new();
@@ -450,7 +450,7 @@ pub fn write(
             (m, samples)
         })
         .collect();
-    integrity::write_plots(dir, &sets, Some(min_confidence))?;
+    integrity::write_plots(dir, &sets, thresholds)?;
     let write = |name: &str, text: &str| {
         let path = dir.join(name);
         std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
