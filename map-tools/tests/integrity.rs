@@ -1,5 +1,5 @@
 //! What the integrator relies on, on a generated world that no default was fitted on
-//! (small, seed 7; the confidence model was fitted on seeds 1-6): an estimate at an
+//! (small, seed 7; the confidence model was fitted on seeds 1-6 and 19-30): an estimate at an
 //! aliased place (> 20 m off) whose second mode the sampling weights support as well is
 //! never reported, whatever its mode, and few aliased estimates are reported at all; the
 //! confidence is calibrated (expected calibration error at most 0.05 over 10 bins); and a

@@ -543,7 +543,7 @@ impl ObservationPacker<'_> {
                 (data, encoding) if encoding.pca_dim().is_some() => {
                     if index % training_stride == 0 {
                         for &k in kept_keypoints.iter().step_by(8) {
-                            training.extend(row_as_f32(data, k));
+                            extend_with_row(data, k, &mut training);
                         }
                     }
                 }
@@ -682,6 +682,8 @@ impl ObservationPacker<'_> {
         let mut sample_rows: BTreeMap<usize, SampleRows> = BTreeMap::new();
         let mut row_bytes: Vec<u8> = Vec::new();
         let mut decoded: Vec<f32> = Vec::new();
+        // One descriptor as floats, and its projection: reused for every row.
+        let (mut values, mut projected): (Vec<f32>, Vec<f32>) = (Vec::new(), Vec::new());
         for (row, (img, packed)) in self.model.images.iter().zip(packed_images).enumerate() {
             let mut dim_check = Some(dim);
             let mut float_check = None;
@@ -698,9 +700,10 @@ impl ObservationPacker<'_> {
                 if k >= feats.descriptors.count() {
                     bail!("features of image {}: keypoint {k} changed between reads", img.name);
                 }
-                let values = row_as_f32(&feats.descriptors, k);
+                values.clear();
+                extend_with_row(&feats.descriptors, k, &mut values);
                 let start = row_bytes.len();
-                encoder.encode(&values, &mut row_bytes);
+                encoder.encode(&values, &mut projected, &mut row_bytes);
                 if sampled.contains(&row) {
                     exact.extend_from_slice(&values);
                     encoder.decode(&row_bytes[start..], dim, &mut decoded);
@@ -749,13 +752,13 @@ impl Encoder<'_> {
     }
 
     /// Appends the code of `values` to `out`.
-    fn encode(&self, values: &[f32], out: &mut Vec<u8>) {
+    fn encode(&self, values: &[f32], projected: &mut Vec<f32>, out: &mut Vec<u8>) {
         let quantise = |v: f32, scale: f32| (v / scale).round().clamp(-127.0, 127.0) as i8 as u8;
         match *self {
             Encoder::Int8 { scale } => out.extend(values.iter().map(|v| quantise(*v, scale))),
             Encoder::Projected { pca, scale, bits } => {
-                let mut projected = vec![0f32; pca.target_dim];
-                pca.project_linear(values, &mut projected);
+                projected.resize(pca.target_dim, 0.0);
+                pca.project_linear(values, projected);
                 match bits {
                     4 => {
                         let nibble = |v: f32| ((v / (16.0 * scale)).round().clamp(-7.0, 7.0) as i8 as u8) & 0x0f;
@@ -847,11 +850,11 @@ struct SecondPass<'a> {
 const PCA_TRAINING_IMAGES: usize = 64;
 
 /// Row `k` of `data` as floats (uint8 values as they are).
-fn row_as_f32(data: &DescriptorData, k: usize) -> Vec<f32> {
+fn extend_with_row(data: &DescriptorData, k: usize, out: &mut Vec<f32>) {
     let dim = data.dim();
     match data {
-        DescriptorData::U8 { data, .. } => data[k * dim..(k + 1) * dim].iter().map(|v| f32::from(*v)).collect(),
-        DescriptorData::F32 { data, .. } => data[k * dim..(k + 1) * dim].to_vec(),
+        DescriptorData::U8 { data, .. } => out.extend(data[k * dim..(k + 1) * dim].iter().map(|v| f32::from(*v))),
+        DescriptorData::F32 { data, .. } => out.extend_from_slice(&data[k * dim..(k + 1) * dim]),
     }
 }
 
