@@ -64,14 +64,14 @@
 
 // The default `min_confidence`, for queries whose lighting is not known: it meets the
 // day and the night target (docs/accuracy.md).
-#define SEMLOC_DEFAULT_MIN_CONFIDENCE 0.91
+#define SEMLOC_DEFAULT_MIN_CONFIDENCE 0.9
 
 // The calibrated `min_confidence` of day queries: a caller who knows the lighting, as it
 // knows which k to use, sets it in the day localizer's configuration.
-#define SEMLOC_DAY_MIN_CONFIDENCE 0.79
+#define SEMLOC_DAY_MIN_CONFIDENCE 0.5
 
 // The calibrated `min_confidence` of night queries (`night`, `night-rain`).
-#define SEMLOC_NIGHT_MIN_CONFIDENCE 0.91
+#define SEMLOC_NIGHT_MIN_CONFIDENCE 0.9
 
 // Check every byte of the map (its sections' checksums and records) at open, O(n) in
 // the map's size; without it opening is O(1) (header, section table, sizes).

@@ -8,8 +8,9 @@
 //! candidates' temporary poses, evaluated on the pooled matches (an aliased place shows up
 //! as a second mode that explains nearly as many matches), with its own semantic agreement
 //! (one more Eq. (1) score); and the distance to a prior when one is given. The confidence is a
-//! logistic model of these features, fitted on generated worlds by `map-tools calibrate`
-//! and checked on worlds not used to fit it (docs/accuracy.md).
+//! logistic model of these features and their pairwise products ([`LogisticModel`]), fitted
+//! on generated worlds by `map-tools calibrate` and checked on worlds not used to fit it
+//! (docs/accuracy.md).
 
 use glam::{DVec2, DVec3};
 
@@ -223,32 +224,68 @@ fn log_sigma(sigma: f64) -> f64 {
     }
 }
 
-/// A logistic model `p = 1 / (1 + exp(-(bias + weights . features)))`.
+/// Products of two features, `f_i f_j` with `i <= j`, in the order (0, 0), (0, 1), ...,
+/// (0, 11), (1, 1), (1, 2), ...: the terms of [`LogisticModel::pair_weights`].
+pub const NUM_PAIRS: usize = NUM_FEATURES * (NUM_FEATURES + 1) / 2;
+
+/// A quadratic logistic model, `p = 1 / (1 + exp(-z))` with
+/// `z = bias + sum_i w_i f_i + sum_{i <= j} q_ij f_i f_j`, each feature first clamped to
+/// `[lower, upper]`, its range on the calibration worlds, so that the products never
+/// extrapolate beyond what the fit saw. The products let one piece of evidence weigh
+/// differently depending on another (a second mode matters less when the semantic margin
+/// is large).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LogisticModel {
     /// Intercept.
     pub bias: f64,
     /// One weight per feature of [`FEATURE_NAMES`].
     pub weights: [f64; NUM_FEATURES],
+    /// One weight per product of two features (see [`NUM_PAIRS`] for the order).
+    pub pair_weights: [f64; NUM_PAIRS],
+    /// Each feature's smallest value on the calibration worlds.
+    pub lower: [f64; NUM_FEATURES],
+    /// Each feature's largest value on the calibration worlds.
+    pub upper: [f64; NUM_FEATURES],
     /// The features' mean over the right poses of the calibration worlds: a rejection names
     /// the feature that pulls the confidence down most relative to it.
     pub reference: [f64; NUM_FEATURES],
 }
 
 impl LogisticModel {
+    /// The model's `z` (log-odds that the pose is right) of these features.
+    pub fn logit(&self, features: &[f64; NUM_FEATURES]) -> f64 {
+        let mut f = [0.0; NUM_FEATURES];
+        for (i, v) in f.iter_mut().enumerate() {
+            // max, then min: NaN becomes the lower bound.
+            *v = features[i].max(self.lower[i]).min(self.upper[i]);
+        }
+        let mut z = self.bias;
+        let mut pair = 0;
+        for i in 0..NUM_FEATURES {
+            z += self.weights[i] * f[i];
+            for j in i..NUM_FEATURES {
+                z += self.pair_weights[pair] * f[i] * f[j];
+                pair += 1;
+            }
+        }
+        z
+    }
+
     /// The probability that the pose with these features is right.
     pub fn probability(&self, features: &[f64; NUM_FEATURES]) -> f64 {
-        let z = self.bias + self.weights.iter().zip(features).map(|(w, f)| w * f).sum::<f64>();
-        let p = 1.0 / (1.0 + (-z).exp());
+        let p = 1.0 / (1.0 + (-self.logit(features)).exp());
         if p.is_finite() { p } else { 0.0 }
     }
 
-    /// The reason behind a low confidence: the feature whose contribution falls furthest
-    /// below its contribution at the reference.
+    /// The reason behind a low confidence: the feature whose value costs the most log-odds
+    /// against its reference value, the others as they are.
     pub fn weakest(&self, features: &[f64; NUM_FEATURES]) -> RejectReason {
-        let deltas = self.weights.iter().zip(features).zip(&self.reference).map(|((w, f), r)| w * (f - r));
+        let z = self.logit(features);
         let mut worst = (RejectReason::FewInliers, f64::INFINITY);
-        for (delta, reason) in deltas.zip(FEATURE_REASONS) {
+        for (i, reason) in FEATURE_REASONS.into_iter().enumerate() {
+            let mut at_reference = *features;
+            at_reference[i] = self.reference[i];
+            let delta = z - self.logit(&at_reference);
             if delta < worst.1 {
                 worst = (reason, delta);
             }
@@ -332,8 +369,31 @@ mod tests {
         LogisticModel {
             bias: -4.0,
             weights: [1.5, 2.0, 2.0, 3.0, -4.0, -2.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            pair_weights: [0.0; NUM_PAIRS],
+            lower: [-10.0; NUM_FEATURES],
+            upper: [10.0; NUM_FEATURES],
             reference: [4.0, 0.6, 0.5, 0.8, 0.1, 0.1, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0],
         }
+    }
+
+    #[test]
+    fn products_and_clamping() {
+        let mut m = model();
+        let f = [5.0, 0.5, 0.5, 0.8, 0.2, 0.1, 0.0, 1.0, 0.5, 0.1, -4.0, 0.3];
+        let linear = m.logit(&f);
+        // (0, 1) is the second pair, (1, 1) the thirteenth.
+        m.pair_weights[1] = 2.0;
+        m.pair_weights[NUM_FEATURES] = -1.0;
+        assert!((m.logit(&f) - (linear + 2.0 * 5.0 * 0.5 - 0.25)).abs() < 1e-12);
+        // Beyond the calibration range a feature counts as its bound; NaN as the lower one.
+        m.upper[0] = 4.0;
+        let mut at_bound = f;
+        at_bound[0] = 4.0;
+        assert_eq!(m.logit(&f), m.logit(&at_bound));
+        let mut nan = f;
+        nan[0] = f64::NAN;
+        at_bound[0] = m.lower[0];
+        assert_eq!(m.logit(&nan), m.logit(&at_bound));
     }
 
     #[test]

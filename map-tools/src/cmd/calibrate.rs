@@ -32,8 +32,9 @@ pub struct Args {
     /// The method whose reported poses choose the threshold.
     #[arg(long, default_value = "semloc semantic")]
     pub reference: String,
-    /// Ridge penalty of the fit.
-    #[arg(long, default_value_t = 1e-3)]
+    /// Ridge penalty of the fit, `l2 |w|^2` over the weights of the standardized features
+    /// and their products (5: chosen on the tuning seeds' out-of-fold confidences).
+    #[arg(long, default_value_t = 5.0)]
     pub l2: f64,
     /// The threshold is chosen on out-of-fold confidences: the seeds are dealt into this
     /// many folds, and each fold's estimates are judged by a model fitted on the other
