@@ -68,7 +68,7 @@
 
 // The calibrated `min_confidence` of day queries: a caller who knows the lighting, as it
 // knows which k to use, sets it in the day localizer's configuration.
-#define SEMLOC_DAY_MIN_CONFIDENCE 0.5
+#define SEMLOC_DAY_MIN_CONFIDENCE 0.72
 
 // The calibrated `min_confidence` of night queries (`night`, `night-rain`).
 #define SEMLOC_NIGHT_MIN_CONFIDENCE 0.9

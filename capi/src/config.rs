@@ -21,7 +21,7 @@ pub const SEMLOC_MODE_RETRIEVAL: u32 = 2;
 pub const SEMLOC_DEFAULT_MIN_CONFIDENCE: f64 = 0.9;
 /// The calibrated `min_confidence` of day queries: a caller who knows the lighting, as it
 /// knows which k to use, sets it in the day localizer's configuration.
-pub const SEMLOC_DAY_MIN_CONFIDENCE: f64 = 0.5;
+pub const SEMLOC_DAY_MIN_CONFIDENCE: f64 = 0.72;
 /// The calibrated `min_confidence` of night queries (`night`, `night-rain`).
 pub const SEMLOC_NIGHT_MIN_CONFIDENCE: f64 = 0.9;
 

@@ -287,12 +287,13 @@ impl Default for LocalizerConfig {
 }
 
 /// The default acceptance threshold by day: on the calibration worlds, the smallest
-/// confidence at which at most 0.8 % of semloc's semantic day poses are beyond (5 m,
-/// 10 deg), counted and as the poses' own confidences expect, each pose judged by the model
-/// fitted on the other half of the seeds (`map-tools calibrate --max-wrong 0.8`). The 0.2
-/// points below the 1 % target are a margin for the sampling noise of a threshold chosen
-/// at its edge (docs/accuracy.md).
-pub const DEFAULT_DAY_MIN_CONFIDENCE: f64 = 0.5;
+/// confidence at which at most 0.8 % of the day poses semloc reports are beyond (5 m,
+/// 10 deg), in semantic mode (which needs 0.50) and in plain mode (0.72), counted and as
+/// the poses' own confidences expect, each pose judged by the model fitted on the other
+/// half of the seeds (`map-tools calibrate --max-wrong 0.8`). The 0.2 points below the 1 %
+/// target are a margin for the sampling noise of a threshold chosen at its edge
+/// (docs/accuracy.md).
+pub const DEFAULT_DAY_MIN_CONFIDENCE: f64 = 0.72;
 
 /// The default acceptance threshold at night (`night` and `night-rain`), chosen as
 /// [`DEFAULT_DAY_MIN_CONFIDENCE`] is on the night poses.

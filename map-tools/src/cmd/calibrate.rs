@@ -23,15 +23,16 @@ pub struct Args {
     /// trade-off), integrity_curve.png, reliability.png.
     #[arg(long, value_name = "DIR", default_value = "calibration")]
     pub out: PathBuf,
-    /// The day threshold is the smallest confidence at which at most this percentage of the
-    /// reference method's reported day poses is beyond (5 m, 10 deg): counted, and as
+    /// The day threshold is the smallest confidence at which at most this percentage of
+    /// each reference method's reported day poses is beyond (5 m, 10 deg): counted, and as
     /// expected from their confidences (the mean of 1 - confidence); the night threshold
     /// likewise; the threshold for a query of unknown lighting is the larger.
     #[arg(long, value_name = "PERCENT", default_value_t = 1.0)]
     pub max_wrong: f64,
-    /// The method whose reported poses choose the threshold.
-    #[arg(long, default_value = "semloc semantic")]
-    pub reference: String,
+    /// A method whose reported poses choose the thresholds (repeat for several: each
+    /// threshold is then the largest any of them needs). Default: semloc's two modes.
+    #[arg(long, default_values_t = ["semloc semantic".to_string(), "semloc plain".to_string()])]
+    pub reference: Vec<String>,
     /// Ridge penalty of the fit, `l2 |w|^2` over the weights of the standardized features
     /// and their products (5: chosen on the tuning seeds' out-of-fold confidences).
     #[arg(long, default_value_t = 5.0)]
@@ -69,11 +70,6 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let fitted = |_: usize, r: &Row| row_confidence(&model, r);
     let held_out = |i: usize, _: &Row| out_of_fold[i];
     let samples = |method: &str, conditions: &[&str]| samples_by(method, conditions, &fitted);
-    let day = samples(&args.reference, &DAY_CONDITIONS);
-    let night = samples(&args.reference, &NIGHT_CONDITIONS);
-    ensure!(!day.is_empty() || !night.is_empty(), "no records of the reference method {:?}", args.reference);
-    let day_held_out = samples_by(&args.reference, &DAY_CONDITIONS, &held_out);
-    let night_held_out = samples_by(&args.reference, &NIGHT_CONDITIONS, &held_out);
     // Both the counted and the expected share must hold: a group with a handful of
     // confident wrong poses (the tuning seeds' nights have four) counts its rate with a
     // large error, while the calibrated confidences give its expectation smoothly.
@@ -86,7 +82,21 @@ pub fn run(args: Args) -> Result<ExitCode> {
             })
             .unwrap_or(1.0)
     };
-    let (day_threshold, night_threshold) = (threshold_of(&day_held_out), threshold_of(&night_held_out));
+    // Per reference method and lighting: the fitted and the out-of-fold samples, and the
+    // threshold the out-of-fold ones need.
+    let mut references = Vec::new();
+    for method in &args.reference {
+        let mut groups = Vec::new();
+        for (label, conditions) in [("day", &DAY_CONDITIONS[..]), ("night", &NIGHT_CONDITIONS[..])] {
+            let held_out = samples_by(method, conditions, &held_out);
+            let needed = threshold_of(&held_out);
+            groups.push((label, samples(method, conditions), held_out, needed));
+        }
+        ensure!(groups.iter().any(|g| !g.1.is_empty()), "no records of the reference method {method:?}");
+        references.push((method.as_str(), groups));
+    }
+    let needed = |group: usize| references.iter().map(|(_, g)| g[group].3).fold(0.0, f64::max);
+    let (day_threshold, night_threshold) = (needed(0), needed(1));
     // A query whose lighting the caller does not know must meet both.
     let threshold = day_threshold.max(night_threshold);
 
@@ -115,8 +125,17 @@ pub fn run(args: Args) -> Result<ExitCode> {
     };
     let _ = writeln!(
         md,
-        "Default thresholds: the smallest at which at most {} % of `{}`'s reported poses are beyond (5 m, 10 deg), counted and as their confidences expect, {judged}: by day **{day_threshold:.2}**, by night **{night_threshold:.2}**, and for a query of unknown lighting, which must meet both, **{threshold:.2}**.\n\n```rust\npub const DEFAULT_MIN_CONFIDENCE: f64 = {threshold:.2};\npub const DEFAULT_DAY_MIN_CONFIDENCE: f64 = {day_threshold:.2};\npub const DEFAULT_NIGHT_MIN_CONFIDENCE: f64 = {night_threshold:.2};\n```\n",
-        args.max_wrong, args.reference,
+        "Default thresholds: the smallest at which at most {} % of the reported poses of each of {} are beyond (5 m, 10 deg), counted and as their confidences expect, {judged}: by day **{day_threshold:.2}**, by night **{night_threshold:.2}**, and for a query of unknown lighting, which must meet both, **{threshold:.2}**.\n",
+        args.max_wrong,
+        args.reference.iter().map(|m| format!("`{m}`")).collect::<Vec<_>>().join(", "),
+    );
+    let _ = writeln!(md, "| method | needs by day | needs by night |\n| --- | --- | --- |");
+    for (method, groups) in &references {
+        let _ = writeln!(md, "| {method} | {:.2} | {:.2} |", groups[0].3, groups[1].3);
+    }
+    let _ = writeln!(
+        md,
+        "\n```rust\npub const DEFAULT_MIN_CONFIDENCE: f64 = {threshold:.2};\npub const DEFAULT_DAY_MIN_CONFIDENCE: f64 = {day_threshold:.2};\npub const DEFAULT_NIGHT_MIN_CONFIDENCE: f64 = {night_threshold:.2};\n```\n"
     );
     let mut methods: Vec<String> = Vec::new();
     for r in &rows {
@@ -136,17 +155,21 @@ pub fn run(args: Args) -> Result<ExitCode> {
         sets.push((method.clone(), samples(method, &all)));
     }
     md.push('\n');
-    let mut tables = vec![("day, fitted model", &day), ("night, fitted model", &night)];
-    if args.folds > 1 {
-        tables.extend([("day, out of fold", &day_held_out), ("night, out of fold", &night_held_out)]);
-    }
-    for (label, s) in tables {
-        md.push_str(&integrity::tradeoff_markdown(
-            &format!("{} ({label})", args.reference),
-            s,
-            &[0.0, 0.5, day_threshold, night_threshold, 0.9],
-        ));
-        md.push('\n');
+    for (method, groups) in &references {
+        for (label, fitted, held_out, _) in groups {
+            let mut tables = vec![("fitted model", fitted)];
+            if args.folds > 1 {
+                tables.push(("out of fold", held_out));
+            }
+            for (how, s) in tables {
+                md.push_str(&integrity::tradeoff_markdown(
+                    &format!("{method} ({label}, {how})"),
+                    s,
+                    &[0.0, 0.5, day_threshold, night_threshold, 0.9],
+                ));
+                md.push('\n');
+            }
+        }
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     integrity::write_plots(&args.out, &sets, &[("day", day_threshold), ("night", night_threshold)])?;
