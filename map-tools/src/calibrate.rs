@@ -8,7 +8,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail, ensure};
 use nalgebra::{DMatrix, DVector};
-use semloc::pipeline::integrity::{FEATURE_NAMES, LogisticModel, NUM_FEATURES, NUM_PAIRS};
+use semloc::pipeline::integrity::{FEATURE_NAMES, LogisticModel, NUM_FEATURES, NUM_PAIRS, PAIRS};
 
 use crate::eval::THRESHOLDS;
 use crate::eval::integrity::Sample;
@@ -198,22 +198,6 @@ pub fn fit_model(rows: &[&Row], l2: f64) -> Result<LogisticModel> {
     }
     Ok(model)
 }
-
-/// The feature pairs `(i, j)`, `i <= j`, in the order of [`LogisticModel::pair_weights`].
-const PAIRS: [(usize, usize); NUM_PAIRS] = {
-    let mut pairs = [(0, 0); NUM_PAIRS];
-    let (mut i, mut k) = (0, 0);
-    while i < NUM_FEATURES {
-        let mut j = i;
-        while j < NUM_FEATURES {
-            pairs[k] = (i, j);
-            k += 1;
-            j += 1;
-        }
-        i += 1;
-    }
-    pairs
-};
 
 /// The model as Rust source for `semloc::pipeline::config` (shortest round-trip digits).
 pub fn model_source(name: &str, model: &LogisticModel) -> String {

@@ -224,9 +224,26 @@ fn log_sigma(sigma: f64) -> f64 {
     }
 }
 
-/// Products of two features, `f_i f_j` with `i <= j`, in the order (0, 0), (0, 1), ...,
-/// (0, 11), (1, 1), (1, 2), ...: the terms of [`LogisticModel::pair_weights`].
+/// Products of two features, `f_i f_j` with `i <= j`: the terms of
+/// [`LogisticModel::pair_weights`], in the order of [`PAIRS`].
 pub const NUM_PAIRS: usize = NUM_FEATURES * (NUM_FEATURES + 1) / 2;
+
+/// The feature pairs `(i, j)`, `i <= j`, in the order (0, 0), (0, 1), ..., (0, 11),
+/// (1, 1), (1, 2), ...: the order of [`LogisticModel::pair_weights`].
+pub const PAIRS: [(usize, usize); NUM_PAIRS] = {
+    let mut pairs = [(0, 0); NUM_PAIRS];
+    let (mut i, mut k) = (0, 0);
+    while i < NUM_FEATURES {
+        let mut j = i;
+        while j < NUM_FEATURES {
+            pairs[k] = (i, j);
+            k += 1;
+            j += 1;
+        }
+        i += 1;
+    }
+    pairs
+};
 
 /// A quadratic logistic model, `p = 1 / (1 + exp(-z))` with
 /// `z = bias + sum_i w_i f_i + sum_{i <= j} q_ij f_i f_j`, each feature first clamped to
@@ -259,13 +276,13 @@ impl LogisticModel {
             // max, then min: NaN becomes the lower bound.
             *v = features[i].max(self.lower[i]).min(self.upper[i]);
         }
+        // Each feature's own term, then its products with itself and the later features.
+        let mut pairs = PAIRS.iter().zip(&self.pair_weights).peekable();
         let mut z = self.bias;
-        let mut pair = 0;
         for i in 0..NUM_FEATURES {
             z += self.weights[i] * f[i];
-            for j in i..NUM_FEATURES {
-                z += self.pair_weights[pair] * f[i] * f[j];
-                pair += 1;
+            while let Some((&(a, b), q)) = pairs.next_if(|((a, _), _)| *a == i) {
+                z += q * f[a] * f[b];
             }
         }
         z

@@ -54,10 +54,9 @@ pub struct Args {
 pub fn run(args: Args) -> Result<ExitCode> {
     let seeds = study::parse_seeds(&args.seeds).context("--seeds")?;
     let thresholds = Thresholds::from_flags(args.min_confidence, args.night_min_confidence)?;
-    let mut base = LocalizerConfig::default();
-    if let Some(c) = args.min_confidence {
-        base.min_confidence = c;
-    }
+    // Every query gets its lighting's threshold (`set_min_confidence`), so the base keeps
+    // the library's.
+    let base = LocalizerConfig::default();
     let (day_min_confidence, night_min_confidence) = (thresholds.day, thresholds.night);
     let options = StudyOptions {
         sizes: args.sizes.clone(),
