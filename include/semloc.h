@@ -73,6 +73,9 @@
 // The calibrated `min_confidence` of night queries (`night`, `night-rain`).
 #define SEMLOC_NIGHT_MIN_CONFIDENCE 0.9
 
+// The default `prior_min_confidence`, day and night.
+#define SEMLOC_PRIOR_MIN_CONFIDENCE 0.5
+
 // Check every byte of the map (its sections' checksums and records) at open, O(n) in
 // the map's size; without it opening is O(1) (header, section table, sizes).
 #define SEMLOC_MAP_VERIFY 1
@@ -93,7 +96,7 @@
 // function's signature or a value's meaning changes; a program must run against the
 // library it was compiled for: check `semloc_abi_version() == SEMLOC_ABI_VERSION` at
 // start-up (`semloc_abi_compatible()` does).
-#define SEMLOC_ABI_VERSION 1
+#define SEMLOC_ABI_VERSION 2
 
 // What a call did. The values are stable: new statuses get new values, none is reused.
 enum semloc_status
@@ -247,6 +250,11 @@ typedef struct semloc_config {
     // A fallback pose that disagrees with the prior is reported only with at least this
     // confidence. Default 0.95.
     double prior_override_confidence;
+    // A pose that agrees with the query's prior is reported from this confidence on, in
+    // [0, 1], in place of `min_confidence` (which judges a pose that disagrees): the
+    // prior has ruled out the far places confident wrong poses come from. Default
+    // `SEMLOC_PRIOR_MIN_CONFIDENCE`.
+    double prior_min_confidence;
     // 1: when the gated run finds no pose agreeing with the prior, run again with global
     // retrieval (the prior may be an outlier). Default 1.
     uint8_t prior_fallback;

@@ -1,6 +1,7 @@
 //! Position priors and the sequential tracker on the tiny world: a correct prior never
-//! costs a query its pose, a prior 200 m off never produces a wrong pose, results do not
-//! depend on the thread count, and a drive recovers after a run of dark frames.
+//! costs a query its pose, a pose agreeing with its prior is judged by the prior's
+//! threshold, a prior 200 m off never produces a wrong pose, results do not depend on the
+//! thread count, and a drive recovers after a run of dark frames.
 
 mod common;
 
@@ -63,6 +64,47 @@ fn a_correct_prior_never_makes_a_localized_query_fail() {
     }
     assert!(checked >= 12, "only {checked} queries localized without a prior");
     assert_eq!(gated, checked);
+}
+
+/// A pose that agrees with its prior is judged by the prior's threshold, in place of the
+/// general one; a query without a prior, or a pose that disagrees with it, by the general one.
+#[test]
+fn a_pose_agreeing_with_its_prior_is_judged_by_the_priors_threshold() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let gt = gt();
+    let mut rng = SplitMix64::new(13);
+    let with_thresholds = |general: f64, prior: f64| {
+        let mut c = config(1);
+        c.min_confidence = general;
+        c.prior.min_confidence = prior;
+        Localizer::new(&map, c).unwrap()
+    };
+    let (mut lenient_prior, mut strict_prior) = (with_thresholds(1.0, 0.0), with_thresholds(0.0, 1.0));
+    let mut agreeing = 0;
+    for q in &tiny.queries {
+        let prior = fix(&gt[&q.name], DVec3::ZERO, 5.0, &mut rng, up(&map));
+        let query = Query { prior: Some(prior), ..q.as_query() };
+        let (lenient, strict) = (lenient_prior.localize(&query).unwrap(), strict_prior.localize(&query).unwrap());
+        let without = lenient_prior.localize(&q.as_query()).unwrap();
+        assert_eq!(without.success(), without.estimate.is_some() && without.confidence >= 1.0, "{}", q.name);
+        let outcome = lenient.prior.unwrap();
+        if lenient.estimate.is_none() {
+            continue;
+        }
+        if outcome.agrees {
+            agreeing += 1;
+            assert!(lenient.success(), "{}: {:?} at a prior threshold of 0", q.name, lenient.status);
+            assert_eq!(strict.success(), strict.confidence >= 1.0, "{}: the general threshold applied", q.name);
+        } else {
+            assert_eq!(lenient.success(), lenient.confidence >= 1.0, "{}: {outcome:?}", q.name);
+        }
+    }
+    assert!(agreeing >= 12, "only {agreeing} poses agreed with their prior");
+    let mut bad = config(1);
+    bad.prior.min_confidence = 1.5;
+    let err = Localizer::new(&map, bad).err().expect("refused").to_string();
+    assert!(err.contains("prior.min_confidence must be in [0, 1]"), "{err}");
 }
 
 #[test]

@@ -24,6 +24,8 @@ pub const SEMLOC_DEFAULT_MIN_CONFIDENCE: f64 = 0.9;
 pub const SEMLOC_DAY_MIN_CONFIDENCE: f64 = 0.72;
 /// The calibrated `min_confidence` of night queries (`night`, `night-rain`).
 pub const SEMLOC_NIGHT_MIN_CONFIDENCE: f64 = 0.9;
+/// The default `prior_min_confidence`, day and night.
+pub const SEMLOC_PRIOR_MIN_CONFIDENCE: f64 = 0.5;
 
 /// A localizer's configuration. Fill it with `semloc_config_default`, change what you
 /// need, pass it to `semloc_localizer_new` (which copies it). Flags are `uint8_t`, 0 or 1.
@@ -78,6 +80,11 @@ pub struct semloc_config {
     /// A fallback pose that disagrees with the prior is reported only with at least this
     /// confidence. Default 0.95.
     pub prior_override_confidence: f64,
+    /// A pose that agrees with the query's prior is reported from this confidence on, in
+    /// [0, 1], in place of `min_confidence` (which judges a pose that disagrees): the
+    /// prior has ruled out the far places confident wrong poses come from. Default
+    /// `SEMLOC_PRIOR_MIN_CONFIDENCE`.
+    pub prior_min_confidence: f64,
     /// 1: when the gated run finds no pose agreeing with the prior, run again with global
     /// retrieval (the prior may be an outlier). Default 1.
     pub prior_fallback: u8,
@@ -106,6 +113,7 @@ impl Default for semloc_config {
             prior_retrieval_margin: d.prior.retrieval_margin,
             prior_check_margin: d.prior.check_margin,
             prior_override_confidence: d.prior.override_confidence,
+            prior_min_confidence: d.prior.min_confidence,
             prior_fallback: u8::from(d.prior.fallback),
         }
     }
@@ -148,6 +156,9 @@ impl semloc_config {
         if !(0.0..=1.0).contains(&self.prior_override_confidence) {
             return bad("prior_override_confidence must be in [0, 1]");
         }
+        if !(0.0..=1.0).contains(&self.prior_min_confidence) {
+            return bad("prior_min_confidence must be in [0, 1]");
+        }
         if self.prior_fallback > 1 {
             return Err(Invalid::Flag("config->prior_fallback").into());
         }
@@ -169,6 +180,7 @@ impl semloc_config {
         c.prior.retrieval_margin = self.prior_retrieval_margin;
         c.prior.check_margin = self.prior_check_margin;
         c.prior.override_confidence = self.prior_override_confidence;
+        c.prior.min_confidence = self.prior_min_confidence;
         c.prior.fallback = self.prior_fallback == 1;
         Ok((c, self.max_label_pixels as usize))
     }
@@ -176,7 +188,9 @@ impl semloc_config {
 
 #[cfg(test)]
 mod tests {
-    use runtime::pipeline::config::{DEFAULT_DAY_MIN_CONFIDENCE, DEFAULT_MIN_CONFIDENCE, DEFAULT_NIGHT_MIN_CONFIDENCE};
+    use runtime::pipeline::config::{
+        DEFAULT_DAY_MIN_CONFIDENCE, DEFAULT_MIN_CONFIDENCE, DEFAULT_NIGHT_MIN_CONFIDENCE, DEFAULT_PRIOR_MIN_CONFIDENCE,
+    };
 
     use super::*;
 
@@ -186,6 +200,8 @@ mod tests {
         assert_eq!(SEMLOC_DEFAULT_MIN_CONFIDENCE, DEFAULT_MIN_CONFIDENCE);
         assert_eq!(SEMLOC_DAY_MIN_CONFIDENCE, DEFAULT_DAY_MIN_CONFIDENCE);
         assert_eq!(SEMLOC_NIGHT_MIN_CONFIDENCE, DEFAULT_NIGHT_MIN_CONFIDENCE);
+        assert_eq!(SEMLOC_PRIOR_MIN_CONFIDENCE, DEFAULT_PRIOR_MIN_CONFIDENCE);
         assert_eq!(semloc_config::default().min_confidence, DEFAULT_MIN_CONFIDENCE);
+        assert_eq!(semloc_config::default().prior_min_confidence, DEFAULT_PRIOR_MIN_CONFIDENCE);
     }
 }

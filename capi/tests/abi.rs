@@ -231,6 +231,9 @@ fn bad_configurations_are_refused() {
     let (status, message) = with(|c| c.ransac_threshold_px = f64::NAN);
     assert_eq!(status, SEMLOC_INVALID_ARGUMENT);
     assert!(message.contains("ransac_threshold_px"), "{message}");
+    let (status, message) = with(|c| c.prior_min_confidence = 1.5);
+    assert_eq!(status, SEMLOC_INVALID_ARGUMENT);
+    assert!(message.contains("prior_min_confidence must be in [0, 1]"), "{message}");
     let (status, message) = with(|c| c.prior_fallback = 2);
     assert_eq!(
         (status, message.as_str()),

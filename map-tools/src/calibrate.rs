@@ -8,7 +8,9 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail, ensure};
 use nalgebra::{DMatrix, DVector};
-use semloc::pipeline::integrity::{FEATURE_NAMES, LogisticModel, NUM_FEATURES, NUM_PAIRS, PAIRS};
+use semloc::pipeline::integrity::{
+    FEATURE_NAMES, LogisticModel, NUM_FEATURES, NUM_PAIRS, PAIRS, PRIOR_DISTANCE_FEATURE,
+};
 
 use crate::eval::THRESHOLDS;
 use crate::eval::integrity::Sample;
@@ -32,6 +34,8 @@ pub struct Row {
     pub confidence: f64,
     /// Semantic mode (the features include a semantic agreement).
     pub semantic: bool,
+    /// The query had a prior (the features include its distance).
+    pub prior: bool,
     /// The evidence features.
     pub features: [f64; NUM_FEATURES],
     /// Normalised position error under the covariance, when available.
@@ -42,6 +46,12 @@ impl Row {
     /// Whether the estimate is right (within the coarse threshold).
     pub fn correct(&self) -> bool {
         self.has_estimate && THRESHOLDS[2].accepts(self.estimate_error.0, self.estimate_error.1)
+    }
+
+    /// Whether the query had a prior and the estimate lies in its gate (`gate_sigmas`, as
+    /// `PriorOptions::gate_sigmas`): the poses that the prior's threshold judges.
+    pub fn agrees_with_prior(&self, gate_sigmas: f64) -> bool {
+        self.prior && self.features[PRIOR_DISTANCE_FEATURE] <= gate_sigmas
     }
 
     /// The row as an integrity sample, with confidence `confidence`.
@@ -68,6 +78,9 @@ pub fn read_rows(path: &Path) -> Result<Vec<Row>> {
         column("mahalanobis")?,
     );
     let features: Vec<usize> = FEATURE_NAMES.iter().map(|n| column(n)).collect::<Result<_>>()?;
+    // Studies written before the `prior` column: the prior distance is 0 exactly when no
+    // prior was given (a distance under a positive check margin is never 0).
+    let prior = header.iter().position(|h| *h == "prior");
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
         let fields: Vec<&str> = line.split(',').collect();
@@ -93,6 +106,7 @@ pub fn read_rows(path: &Path) -> Result<Vec<Row>> {
             estimate_error: (number(pos)?, number(rot)?),
             confidence: number(confidence)?,
             semantic: at(semantic) == "1",
+            prior: prior.map_or(f[PRIOR_DISTANCE_FEATURE] != 0.0, |c| at(c) == "1"),
             features: f,
             mahalanobis: if at(mahalanobis).is_empty() { None } else { Some(number(mahalanobis)?) },
         });
@@ -264,6 +278,7 @@ mod tests {
                     estimate_error: if right { (0.1, 0.5) } else { (80.0, 3.0) },
                     confidence: 0.0,
                     semantic: true,
+                    prior: false,
                     features,
                     mahalanobis: None,
                 }

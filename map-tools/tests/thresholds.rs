@@ -1,7 +1,8 @@
 //! `localize`'s acceptance thresholds by lighting, on the tiny generated world: with the
 //! conditions known (`--night-k`), each query is reported from its lighting's threshold
 //! (day and night defaults, `--min-confidence`, `--night-min-confidence`); without them,
-//! from the threshold for an unknown lighting; a threshold outside [0, 1] or a night
+//! from the threshold for an unknown lighting; with GNSS priors, a pose that agrees with
+//! its prior from `--prior-min-confidence`; a threshold outside [0, 1] or a night
 //! threshold without conditions is refused with the flag named. Read from `--stats`.
 
 use std::collections::{HashMap, HashSet};
@@ -89,7 +90,28 @@ fn each_query_is_reported_from_its_lightings_threshold() {
     check("both", &["--night-k", "50", "--min-confidence", "0.5"], 0.5, 0.5);
     check("apart", &["--night-min-confidence", "0", "--min-confidence", "1"], 1.0, 0.0);
 
+    // With GNSS priors: a pose that agrees with its prior from --prior-min-confidence, one
+    // that disagrees (a fallback's) from the general threshold.
+    let gnss = data.join("priors").join("gnss.txt");
+    let (out, stats) =
+        localize("prior", &["--priors", path(&gnss), "--prior-min-confidence", "0", "--min-confidence", "1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut agreeing = 0;
+    for line in std::fs::read_to_string(&stats).unwrap().lines() {
+        let v: Value = serde_json::from_str(line).unwrap();
+        if v["estimate"].is_null() {
+            continue;
+        }
+        let agrees = v["prior"]["agrees"] == true;
+        let threshold = if agrees { 0.0 } else { 1.0 };
+        agreeing += agrees as usize;
+        let reported = v["status"] == "localized";
+        assert_eq!(reported, v["confidence"].as_f64().unwrap() >= threshold, "{}", v["name"]);
+    }
+    assert!(agreeing > 10, "only {agreeing} poses agreed with their prior");
+
     for (extra, expect) in [
+        (vec!["--prior-min-confidence", "2"], "--prior-min-confidence 2"),
         (vec!["--min-confidence", "1.5"], "--min-confidence 1.5"),
         (vec!["--night-k", "50", "--night-min-confidence=-0.1"], "--night-min-confidence -0.1"),
         (vec!["--night-min-confidence", "0.5", "--conditions", "/nonexistent/conditions.txt"], "conditions.txt"),

@@ -122,7 +122,13 @@ impl FinalStage {
         out.confidence = config.confidence.confidence(&out.evidence);
         let estimate = to_world(refined, origin);
         out.estimate = Some(estimate);
-        if out.confidence >= config.min_confidence {
+        // A pose in the prior's gate is judged by the prior's threshold; one outside it by
+        // the general one (and then by `judge_prior`).
+        let min_confidence = match out.evidence.prior_distance {
+            Some(d) if d <= config.prior.gate_sigmas => config.prior.min_confidence,
+            _ => config.min_confidence,
+        };
+        if out.confidence >= min_confidence {
             out.status = Status::Localized;
             out.pose = Some(estimate);
         } else {

@@ -146,6 +146,9 @@ pub const FEATURE_NAMES: [&str; NUM_FEATURES] = [
     "second_mode_semantic_margin",
 ];
 
+/// The index of `prior_distance` in [`FEATURE_NAMES`].
+pub const PRIOR_DISTANCE_FEATURE: usize = 6;
+
 /// Which rejection reason a feature stands for.
 const FEATURE_REASONS: [RejectReason; NUM_FEATURES] = [
     RejectReason::FewInliers,
@@ -312,19 +315,38 @@ impl LogisticModel {
 }
 
 /// The calibrated confidence: one logistic model for queries with a semantic agreement
-/// (semantic mode), one for those without.
+/// (semantic mode), one for those without, each for queries without a prior and for those
+/// with one (a GNSS fix or odometry). A prior changes what the evidence means: the far
+/// places that confident wrong poses come from are gated out, and the distance to the
+/// prior becomes evidence of its own, so a model fitted without priors underrates the
+/// poses that agree with one.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ConfidenceModel {
-    /// Semantic mode.
+    /// Semantic mode, no prior.
     pub semantic: LogisticModel,
-    /// Plain mode (no labels).
+    /// Plain mode (no labels), no prior.
     pub geometric: LogisticModel,
+    /// Semantic mode, with a prior ([`Evidence::prior_distance`] is known).
+    pub semantic_with_prior: LogisticModel,
+    /// Plain mode, with a prior.
+    pub geometric_with_prior: LogisticModel,
 }
 
 impl ConfidenceModel {
-    /// The model that applies to `evidence`.
+    /// The model that applies to `evidence`: by its mode (a semantic agreement or not) and
+    /// whether a prior was given.
     pub fn for_evidence(&self, evidence: &Evidence) -> &LogisticModel {
-        if evidence.semantic_agreement.is_some() { &self.semantic } else { &self.geometric }
+        self.model(evidence.semantic_agreement.is_some(), evidence.prior_distance.is_some())
+    }
+
+    /// The model of semantic mode (`semantic`) or the geometric ones, with a prior or not.
+    pub fn model(&self, semantic: bool, prior: bool) -> &LogisticModel {
+        match (semantic, prior) {
+            (true, false) => &self.semantic,
+            (false, false) => &self.geometric,
+            (true, true) => &self.semantic_with_prior,
+            (false, true) => &self.geometric_with_prior,
+        }
     }
 
     /// The confidence in [0, 1] that a pose with this evidence is right.
@@ -470,6 +492,13 @@ mod tests {
         assert_eq!(Evidence { position_sigma: f64::NAN, ..e }.features()[10], LOG_SIGMA_RANGE.1);
         // Plain mode has no labels, so no margin.
         assert_eq!(Evidence { semantic_agreement: None, ..e }.features()[11], 0.0);
+    }
+
+    #[test]
+    fn the_prior_distance_index_names_its_feature() {
+        assert_eq!(FEATURE_NAMES[PRIOR_DISTANCE_FEATURE], "prior_distance");
+        let evidence = Evidence { prior_distance: Some(2.5), ..Evidence::default() };
+        assert_eq!(evidence.features()[PRIOR_DISTANCE_FEATURE], 2.5);
     }
 
     #[test]

@@ -457,6 +457,9 @@ fn validate_config(config: &mut LocalizerConfig) -> Result<(), SetupError> {
         return Err(SetupError::Config("semantic_weighting.full_weight_at must be in (0, 1]"));
     }
     check_min_confidence(config.min_confidence)?;
+    if !(0.0..=1.0).contains(&config.prior.min_confidence) {
+        return Err(SetupError::Config("prior.min_confidence must be in [0, 1]"));
+    }
     config.k = config.k.clamp(1, config.capacities.max_candidates);
     Ok(())
 }

@@ -13,6 +13,7 @@ use glam::{DMat3, DQuat, DVec3};
 
 use crate::map::F32;
 use crate::map::Map;
+use crate::pipeline::config::DEFAULT_PRIOR_MIN_CONFIDENCE;
 use crate::pipeline::result::MAX_REPORTED_CANDIDATES;
 use crate::retrieval::{self, Candidate};
 
@@ -97,6 +98,12 @@ pub struct PriorOptions {
     /// A fallback pose that disagrees with the prior is reported only with at least this
     /// confidence: the image evidence must be strong to overrule the prior. Default 0.95.
     pub override_confidence: f64,
+    /// The acceptance threshold of a final pose that agrees with the prior, in [0, 1], in
+    /// place of [`crate::pipeline::LocalizerConfig::min_confidence`] (which still applies to
+    /// a pose that disagrees): the prior has already ruled out the far, aliased places that
+    /// confident wrong poses come from, so fewer right poses need to be turned away. Default
+    /// [`DEFAULT_PRIOR_MIN_CONFIDENCE`], day and night.
+    pub min_confidence: f64,
     /// With an orientation prior, database images whose optical axis is further than this
     /// from the prior's (plus `gate_sigmas` of its standard deviation) are not retrieved,
     /// radians. Default 1.2 (about 70 degrees: a query sees what cameras looking roughly
@@ -112,6 +119,7 @@ impl Default for PriorOptions {
             check_margin: 2.0,
             fallback: true,
             override_confidence: 0.95,
+            min_confidence: DEFAULT_PRIOR_MIN_CONFIDENCE,
             heading_margin: 1.2,
         }
     }

@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, ensure};
-use semloc::pipeline::integrity::ConfidenceModel;
+use semloc::pipeline::PriorOptions;
+use semloc::pipeline::integrity::{ConfidenceModel, LogisticModel};
 
 use crate::calibrate::{Row, fit_model, model_source, read_rows};
 use crate::eval::integrity::{self, Sample};
@@ -33,6 +34,21 @@ pub struct Args {
     /// threshold is then the largest any of them needs). Default: semloc's two modes.
     #[arg(long, default_values_t = ["semloc semantic".to_string(), "semloc plain".to_string()])]
     pub reference: Vec<String>,
+    /// A method whose reported poses with a prior choose the prior's threshold
+    /// (`DEFAULT_PRIOR_MIN_CONFIDENCE`), on its estimates that agree with their prior, day
+    /// and night (repeat for several: the largest any of them needs). Default: semloc's two
+    /// modes with GNSS priors and in sequence mode (`map-tools study --priors`).
+    #[arg(long, default_values_t = [
+        "semloc semantic + gnss".to_string(),
+        "semloc plain + gnss".to_string(),
+        "semloc semantic sequence".to_string(),
+        "semloc plain sequence".to_string(),
+    ])]
+    pub prior_reference: Vec<String>,
+    /// No threshold is chosen below this: a pose that its own confidence calls more likely
+    /// wrong than right is not reported, however few such poses there are.
+    #[arg(long, value_name = "C", default_value_t = 0.5)]
+    pub min_threshold: f64,
     /// Ridge penalty of the fit, `l2 |w|^2` over the weights of the standardized features
     /// and their products (5: chosen on the tuning seeds' out-of-fold confidences).
     #[arg(long, default_value_t = 5.0)]
@@ -46,6 +62,7 @@ pub struct Args {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<ExitCode> {
+    ensure!((0.0..=1.0).contains(&args.min_threshold), "--min-threshold {}: must be in [0, 1]", args.min_threshold);
     let mut rows = Vec::new();
     for path in &args.queries {
         rows.extend(read_rows(path)?);
@@ -53,12 +70,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     // Retrieval alone reports a database image's pose without any evidence to judge it by.
     let rows: Vec<Row> = rows.into_iter().filter(|r| r.method != "retrieval").collect();
     ensure!(!rows.is_empty(), "no localizer records in the given files");
-    let semantic: Vec<&Row> = rows.iter().filter(|r| r.semantic).collect();
-    let geometric: Vec<&Row> = rows.iter().filter(|r| !r.semantic).collect();
-    let model = ConfidenceModel {
-        semantic: fit_model(&semantic, args.l2).context("fitting the semantic model")?,
-        geometric: fit_model(&geometric, args.l2).context("fitting the geometric model")?,
-    };
+    let model = fit_models(&rows.iter().collect::<Vec<_>>(), args.l2, "")?;
     let out_of_fold = out_of_fold_confidences(&rows, args.folds, args.l2, &model)?;
     let samples_by = |method: &str, conditions: &[&str], confidence_of: &dyn Fn(usize, &Row) -> f64| -> Vec<Sample> {
         rows.iter()
@@ -76,6 +88,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let threshold_of = |s: &[Sample]| {
         (0..=100)
             .map(|i| i as f64 / 100.0)
+            .filter(|&t| t >= args.min_threshold)
             .find(|&t| {
                 let at = integrity::at_threshold(s, t);
                 at.wrong_coarse <= args.max_wrong && at.expected_wrong <= args.max_wrong
@@ -99,6 +112,31 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let (day_threshold, night_threshold) = (needed(0), needed(1));
     // A query whose lighting the caller does not know must meet both.
     let threshold = day_threshold.max(night_threshold);
+    // The prior's threshold judges the poses that agree with their prior, day and night.
+    let gate_sigmas = PriorOptions::default().gate_sigmas;
+    let mut prior_references = Vec::new();
+    for method in &args.prior_reference {
+        let mut groups = Vec::new();
+        for (label, conditions) in [("day", &DAY_CONDITIONS[..]), ("night", &NIGHT_CONDITIONS[..])] {
+            let in_gate = |s: Vec<Sample>, method_rows: Vec<&Row>| -> Vec<Sample> {
+                s.into_iter()
+                    .zip(method_rows)
+                    .filter(|(_, r)| r.agrees_with_prior(gate_sigmas))
+                    .map(|(s, _)| s)
+                    .collect()
+            };
+            let method_rows =
+                || rows.iter().filter(|r| r.method == *method && conditions.contains(&r.condition.as_str())).collect();
+            let held_out = in_gate(samples_by(method, conditions, &held_out), method_rows());
+            let needed = threshold_of(&held_out);
+            groups.push((label, in_gate(samples(method, conditions), method_rows()), held_out, needed));
+        }
+        if groups.iter().any(|g| !g.1.is_empty()) {
+            prior_references.push((method.as_str(), groups));
+        }
+    }
+    let prior_threshold = (!prior_references.is_empty())
+        .then(|| prior_references.iter().flat_map(|(_, g)| g.iter().map(|g| g.3)).fold(0.0, f64::max));
 
     let mut md = String::new();
     let _ = writeln!(
@@ -110,9 +148,11 @@ pub fn run(args: Args) -> Result<ExitCode> {
     );
     let _ = writeln!(
         md,
-        "```rust\npub const DEFAULT_CONFIDENCE: ConfidenceModel = ConfidenceModel {{\n{}{}}};\n```\n",
+        "```rust\npub const DEFAULT_CONFIDENCE: ConfidenceModel = ConfidenceModel {{\n{}{}{}{}}};\n```\n",
         model_source("semantic", &model.semantic),
-        model_source("geometric", &model.geometric)
+        model_source("geometric", &model.geometric),
+        model_source("semantic_with_prior", &model.semantic_with_prior),
+        model_source("geometric_with_prior", &model.geometric_with_prior)
     );
     let judged = if args.folds > 1 {
         format!(
@@ -125,7 +165,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     };
     let _ = writeln!(
         md,
-        "Default thresholds: the smallest at which at most {} % of the reported poses of each of {} are beyond (5 m, 10 deg), counted and as their confidences expect, {judged}: by day **{day_threshold:.2}**, by night **{night_threshold:.2}**, and for a query of unknown lighting, which must meet both, **{threshold:.2}**.\n",
+        "Default thresholds: the smallest, from {:.2} on, at which at most {} % of the reported poses of each of {} are beyond (5 m, 10 deg), counted and as their confidences expect, {judged}: by day **{day_threshold:.2}**, by night **{night_threshold:.2}**, and for a query of unknown lighting, which must meet both, **{threshold:.2}**.\n",
+        args.min_threshold,
         args.max_wrong,
         args.reference.iter().map(|m| format!("`{m}`")).collect::<Vec<_>>().join(", "),
     );
@@ -137,6 +178,31 @@ pub fn run(args: Args) -> Result<ExitCode> {
         md,
         "\n```rust\npub const DEFAULT_MIN_CONFIDENCE: f64 = {threshold:.2};\npub const DEFAULT_DAY_MIN_CONFIDENCE: f64 = {day_threshold:.2};\npub const DEFAULT_NIGHT_MIN_CONFIDENCE: f64 = {night_threshold:.2};\n```\n"
     );
+    match prior_threshold {
+        Some(t) => {
+            let _ = writeln!(
+                md,
+                "The prior's threshold: the smallest, from {:.2} on, at which the same holds for the estimates of each of {} that agree with their prior, day and night: **{t:.2}**.\n",
+                args.min_threshold,
+                prior_references.iter().map(|(m, _)| format!("`{m}`")).collect::<Vec<_>>().join(", "),
+            );
+            let _ = writeln!(
+                md,
+                "| method, pose agreeing with its prior | needs by day | needs by night |\n| --- | --- | --- |"
+            );
+            for (method, groups) in &prior_references {
+                let _ = writeln!(md, "| {method} | {:.2} | {:.2} |", groups[0].3, groups[1].3);
+            }
+            let _ = writeln!(md, "\n```rust\npub const DEFAULT_PRIOR_MIN_CONFIDENCE: f64 = {t:.2};\n```\n");
+        }
+        None => {
+            let _ = writeln!(
+                md,
+                "No estimates of {} with a prior: the prior's threshold is not chosen (`map-tools study --priors` writes them).\n",
+                args.prior_reference.iter().map(|m| format!("`{m}`")).collect::<Vec<_>>().join(", "),
+            );
+        }
+    }
     let mut methods: Vec<String> = Vec::new();
     for r in &rows {
         if !methods.contains(&r.method) {
@@ -155,7 +221,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
         sets.push((method.clone(), samples(method, &all)));
     }
     md.push('\n');
-    for (method, groups) in &references {
+    let with_prior = prior_references.iter().map(|(m, g)| (format!("{m}, agreeing with its prior"), g));
+    for (method, groups) in references.iter().map(|(m, g)| (m.to_string(), g)).chain(with_prior) {
         for (label, fitted, held_out, _) in groups {
             let mut tables = vec![("fitted model", fitted)];
             if args.folds > 1 {
@@ -165,7 +232,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 md.push_str(&integrity::tradeoff_markdown(
                     &format!("{method} ({label}, {how})"),
                     s,
-                    &[0.0, 0.5, day_threshold, night_threshold, 0.9],
+                    &[0.0, prior_threshold.unwrap_or(0.5), day_threshold, night_threshold, 0.9],
                 ));
                 md.push('\n');
             }
@@ -181,8 +248,29 @@ pub fn run(args: Args) -> Result<ExitCode> {
 
 /// The confidence `model` gives the row's estimate (0 without one).
 fn row_confidence(model: &ConfidenceModel, r: &Row) -> f64 {
-    let evidence_model = if r.semantic { &model.semantic } else { &model.geometric };
-    if r.has_estimate { evidence_model.probability(&r.features) } else { 0.0 }
+    if r.has_estimate { model.model(r.semantic, r.prior).probability(&r.features) } else { 0.0 }
+}
+
+/// The four models, each fitted on its rows (`what` names the rows in errors). Without
+/// rows with a prior, the models with a prior are those without.
+fn fit_models(rows: &[&Row], l2: f64, what: &str) -> Result<ConfidenceModel> {
+    let fit = |semantic: bool, prior: bool| -> Result<Option<LogisticModel>> {
+        let group: Vec<&Row> = rows.iter().copied().filter(|r| r.semantic == semantic && r.prior == prior).collect();
+        if prior && !group.iter().any(|r| r.has_estimate) {
+            return Ok(None);
+        }
+        let name =
+            format!("{}{}", if semantic { "semantic" } else { "geometric" }, if prior { " with a prior" } else { "" });
+        fit_model(&group, l2).map(Some).with_context(|| format!("fitting the {name} model{what}"))
+    };
+    let (semantic, geometric) = (fit(true, false)?, fit(false, false)?);
+    let (semantic, geometric) = (semantic.context("no semantic rows")?, geometric.context("no geometric rows")?);
+    Ok(ConfidenceModel {
+        semantic_with_prior: fit(true, true)?.unwrap_or(semantic),
+        geometric_with_prior: fit(false, true)?.unwrap_or(geometric),
+        semantic,
+        geometric,
+    })
 }
 
 /// Each row's confidence under the models fitted without its fold: the sorted distinct
@@ -200,15 +288,8 @@ fn out_of_fold_confidences(rows: &[Row], folds: usize, l2: f64, fitted: &Confide
     let fold_of = |seed: u64| seeds.binary_search(&seed).unwrap_or(0) % folds;
     let mut out = vec![0.0; rows.len()];
     for fold in 0..folds {
-        let train = |semantic: bool| -> Vec<&Row> {
-            rows.iter().filter(|r| r.semantic == semantic && fold_of(r.seed) != fold).collect()
-        };
-        let model = ConfidenceModel {
-            semantic: fit_model(&train(true), l2)
-                .with_context(|| format!("fitting the semantic model without fold {fold}"))?,
-            geometric: fit_model(&train(false), l2)
-                .with_context(|| format!("fitting the geometric model without fold {fold}"))?,
-        };
+        let train: Vec<&Row> = rows.iter().filter(|r| fold_of(r.seed) != fold).collect();
+        let model = fit_models(&train, l2, &format!(" without fold {fold}"))?;
         for (dst, r) in out.iter_mut().zip(rows) {
             if fold_of(r.seed) == fold {
                 *dst = row_confidence(&model, r);
@@ -221,17 +302,21 @@ fn out_of_fold_confidences(rows: &[Row], folds: usize, l2: f64, fitted: &Confide
 #[cfg(test)]
 mod tests {
     use super::*;
-    use semloc::pipeline::integrity::NUM_FEATURES;
+    use semloc::pipeline::integrity::{NUM_FEATURES, PRIOR_DISTANCE_FEATURE};
     use semloc::rng::SplitMix64;
 
-    /// Estimates whose correctness follows `sigma(2 x0 - 1)`, over seeds 1-4, each mode.
+    /// Estimates whose correctness follows `sigma(2 x0 - 1)` without a prior and
+    /// `sigma(2 x0 + 2)` with one (a third of them), over seeds 1-4, each mode.
     fn rows() -> Vec<Row> {
         let mut rng = SplitMix64::new(11);
         let mut rows = Vec::new();
-        for i in 0..4000 {
+        for i in 0..12_000 {
             let mut features = [0.0; NUM_FEATURES];
             features[0] = rng.normal();
-            let right = rng.next_f64() < 1.0 / (1.0 + (1.0 - 2.0 * features[0]).exp());
+            let prior = i % 3 == 2;
+            features[PRIOR_DISTANCE_FEATURE] = if prior { 1.0 + rng.next_f64() } else { 0.0 };
+            let offset = if prior { 2.0 } else { -1.0 };
+            let right = rng.next_f64() < 1.0 / (1.0 + (-offset - 2.0 * features[0]).exp());
             rows.push(Row {
                 method: "semloc semantic".into(),
                 size: "small".into(),
@@ -241,6 +326,7 @@ mod tests {
                 estimate_error: if right { (0.1, 0.5) } else { (80.0, 3.0) },
                 confidence: 0.0,
                 semantic: i % 2 == 0,
+                prior,
                 features,
                 mahalanobis: None,
             });
@@ -251,11 +337,7 @@ mod tests {
     #[test]
     fn out_of_fold_confidences_come_from_models_fitted_without_the_rows_seeds() {
         let rows = rows();
-        let by_mode = |semantic: bool| rows.iter().filter(|r| r.semantic == semantic).collect::<Vec<_>>();
-        let fitted = ConfidenceModel {
-            semantic: fit_model(&by_mode(true), 1e-3).unwrap(),
-            geometric: fit_model(&by_mode(false), 1e-3).unwrap(),
-        };
+        let fitted = fit_models(&rows.iter().collect::<Vec<_>>(), 1e-3, "").unwrap();
         // One fold is the fitted model itself, without a second fit.
         let in_sample = out_of_fold_confidences(&rows, 1, 1e-3, &fitted).unwrap();
         for (c, r) in in_sample.iter().zip(&rows) {
@@ -265,8 +347,30 @@ mod tests {
         // one on this homogeneous data but not the same.
         let held_out = out_of_fold_confidences(&rows, 2, 1e-3, &fitted).unwrap();
         let largest = held_out.iter().zip(&in_sample).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(largest > 0.0 && largest < 0.05, "{largest}");
+        assert!(largest > 0.0 && largest < 0.1, "{largest}");
         let err = out_of_fold_confidences(&rows, 5, 1e-3, &fitted).unwrap_err().to_string();
         assert!(err.contains("--folds 5 needs at least 5 seeds"), "{err}");
+    }
+
+    #[test]
+    fn queries_with_a_prior_get_their_own_models() {
+        let rows = rows();
+        let all: Vec<&Row> = rows.iter().collect();
+        let model = fit_models(&all, 1e-3, "").unwrap();
+        // At x0 = 0: sigma(-1) without a prior, sigma(2) with one, in either mode.
+        let mut features = [0.0; NUM_FEATURES];
+        for semantic in [true, false] {
+            let without = model.model(semantic, false).probability(&features);
+            assert!((without - 0.269).abs() < 0.04, "{without}");
+            features[PRIOR_DISTANCE_FEATURE] = 1.5;
+            let with = model.model(semantic, true).probability(&features);
+            assert!((with - 0.881).abs() < 0.04, "{with}");
+            features[PRIOR_DISTANCE_FEATURE] = 0.0;
+        }
+        // Without rows with a prior, the models with a prior are those without.
+        let no_prior: Vec<&Row> = rows.iter().filter(|r| !r.prior).collect();
+        let model = fit_models(&no_prior, 1e-3, "").unwrap();
+        assert_eq!(model.semantic_with_prior, model.semantic);
+        assert_eq!(model.geometric_with_prior, model.geometric);
     }
 }

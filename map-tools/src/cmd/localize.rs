@@ -108,6 +108,11 @@ pub struct Args {
     /// `--min-confidence` if given, else `DEFAULT_NIGHT_MIN_CONFIDENCE`.
     #[arg(long, value_name = "C")]
     pub night_min_confidence: Option<f64>,
+    /// Report a pose that agrees with its query's prior (`--priors`, or odometry with
+    /// `--odometry`) from this confidence on, day or night, in [0, 1]; a pose that
+    /// disagrees is judged as without a prior. Default `DEFAULT_PRIOR_MIN_CONFIDENCE`.
+    #[arg(long, value_name = "C")]
+    pub prior_min_confidence: Option<f64>,
     /// Position priors of the queries: a text file (`name x y z sigma_h sigma_v`, map
     /// frame), a COLMAP database (`.db`: the classic `prior_t*` columns or the
     /// `pose_priors` table), or a kapture folder with `sensors/records_gnss.txt` (WGS84 or
@@ -249,7 +254,7 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
         Some(Lighting::Night) => args.night_k.unwrap_or(args.k),
         _ => args.k,
     };
-    let thresholds = Thresholds::from_flags(args.min_confidence, args.night_min_confidence)?;
+    let thresholds = Thresholds::from_flags(args.min_confidence, args.night_min_confidence, args.prior_min_confidence)?;
     let min_confidence_of = |name: &str| match lighting_of(name) {
         Some(Lighting::Day) => thresholds.day,
         Some(Lighting::Night) => thresholds.night,
@@ -362,7 +367,9 @@ fn config(args: &Args, mode: Mode) -> Result<LocalizerConfig> {
     if let Some(pairs) = args.matching_budget {
         config.matching_budget_pairs = if pairs == 0 { u64::MAX } else { pairs };
     }
-    config.min_confidence = Thresholds::from_flags(args.min_confidence, args.night_min_confidence)?.unknown;
+    let thresholds = Thresholds::from_flags(args.min_confidence, args.night_min_confidence, args.prior_min_confidence)?;
+    config.min_confidence = thresholds.unknown;
+    config.prior.min_confidence = thresholds.prior;
     Ok(config)
 }
 

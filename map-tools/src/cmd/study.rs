@@ -44,6 +44,11 @@ pub struct Args {
     /// else `DEFAULT_NIGHT_MIN_CONFIDENCE`.
     #[arg(long, value_name = "C")]
     pub night_min_confidence: Option<f64>,
+    /// Report a pose that agrees with its prior (the `--priors` methods) from this
+    /// confidence on (the localizer's --prior-min-confidence). Default
+    /// `DEFAULT_PRIOR_MIN_CONFIDENCE`.
+    #[arg(long, value_name = "C")]
+    pub prior_min_confidence: Option<f64>,
     /// Also run semloc's semantic and plain modes with the worlds' GNSS priors and in
     /// sequence mode (odometry through the tracker).
     #[arg(long)]
@@ -53,10 +58,11 @@ pub struct Args {
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<ExitCode> {
     let seeds = study::parse_seeds(&args.seeds).context("--seeds")?;
-    let thresholds = Thresholds::from_flags(args.min_confidence, args.night_min_confidence)?;
+    let thresholds = Thresholds::from_flags(args.min_confidence, args.night_min_confidence, args.prior_min_confidence)?;
     // Every query gets its lighting's threshold (`set_min_confidence`), so the base keeps
-    // the library's.
-    let base = LocalizerConfig::default();
+    // the library's; the prior's threshold is one for all.
+    let mut base = LocalizerConfig::default();
+    base.prior.min_confidence = thresholds.prior;
     let (day_min_confidence, night_min_confidence) = (thresholds.day, thresholds.night);
     let options = StudyOptions {
         sizes: args.sizes.clone(),
@@ -87,12 +93,18 @@ pub fn run(args: Args) -> Result<ExitCode> {
         sizes.join(","),
         args.seeds,
         args.min_confidence.map_or(String::new(), |c| format!(" --min-confidence {c}"))
-            + &args.night_min_confidence.map_or(String::new(), |c| format!(" --night-min-confidence {c}")),
+            + &args.night_min_confidence.map_or(String::new(), |c| format!(" --night-min-confidence {c}"))
+            + &args.prior_min_confidence.map_or(String::new(), |c| format!(" --prior-min-confidence {c}"))
+            + if args.priors { " --priors" } else { "" },
         args.k,
         args.night_k
     );
+    let with_prior = match args.priors {
+        true => format!("; a pose that agrees with its prior from {:.2}", thresholds.prior),
+        false => String::new(),
+    };
     let header = format!(
-        "{header}Poses are reported from a confidence of {day_min_confidence:.2} by day and {night_min_confidence:.2} at night.\n"
+        "{header}Poses are reported from a confidence of {day_min_confidence:.2} by day and {night_min_confidence:.2} at night{with_prior}.\n"
     );
     let pairs = [("semloc semantic", "semloc plain"), ("paper semantic", "paper non-semantic")];
     let thresholds = [("day", day_min_confidence), ("night", night_min_confidence)];

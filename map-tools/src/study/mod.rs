@@ -181,6 +181,8 @@ pub struct QueryRecord {
     pub features: [f64; semloc::pipeline::integrity::NUM_FEATURES],
     /// Whether the features include a semantic agreement (semantic mode).
     pub semantic: bool,
+    /// Whether the query had a prior (the features include its distance).
+    pub prior: bool,
     /// Normalised position error of the estimate under its covariance (Mahalanobis),
     /// when both exist.
     pub mahalanobis: Option<f64>,
@@ -280,6 +282,7 @@ fn record(
         confidence: 0.0,
         features: [0.0; semloc::pipeline::integrity::NUM_FEATURES],
         semantic: false,
+        prior: false,
         mahalanobis: None,
         outcome: Outcome::Error,
         micros: 0,
@@ -292,6 +295,7 @@ fn record(
     r.confidence = loc.confidence;
     r.features = loc.evidence.features();
     r.semantic = loc.evidence.semantic_agreement.is_some();
+    r.prior = loc.evidence.prior_distance.is_some();
     r.mahalanobis = match (loc.estimate, &loc.covariance) {
         (Some(estimate), Some(c)) => c.position_mahalanobis2(estimate.center() - truth.center()).map(f64::sqrt),
         _ => None,

@@ -371,7 +371,7 @@ pub fn calibration_markdown(records: &[QueryRecord]) -> String {
 /// Every record as CSV (one line per method x query), for analysis and calibration.
 pub fn records_csv(records: &[QueryRecord]) -> String {
     let mut csv = String::from(
-        "size,seed,method,name,condition,status,outcome,position_error_m,rotation_error_deg,estimate_position_error_m,estimate_rotation_error_deg,confidence,semantic,mahalanobis,micros",
+        "size,seed,method,name,condition,status,outcome,position_error_m,rotation_error_deg,estimate_position_error_m,estimate_rotation_error_deg,confidence,semantic,prior,mahalanobis,micros",
     );
     for name in semloc::pipeline::integrity::FEATURE_NAMES {
         csv.push(',');
@@ -381,7 +381,7 @@ pub fn records_csv(records: &[QueryRecord]) -> String {
     for r in records {
         let _ = write!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             size_name(r.size),
             r.seed,
             r.method,
@@ -395,6 +395,7 @@ pub fn records_csv(records: &[QueryRecord]) -> String {
             r.estimate_error.1,
             r.confidence,
             r.semantic as u8,
+            r.prior as u8,
             r.mahalanobis.map_or(String::new(), |m| m.to_string()),
             r.micros
         );
