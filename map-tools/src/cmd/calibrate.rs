@@ -112,31 +112,38 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let (day_threshold, night_threshold) = (needed(0), needed(1));
     // A query whose lighting the caller does not know must meet both.
     let threshold = day_threshold.max(night_threshold);
-    // The prior's threshold judges the poses that agree with their prior, day and night.
+    // The prior's threshold judges the poses that agree with their prior, day and night;
+    // the override threshold those of the fallback that disagree with it (a GNSS outlier).
     let gate_sigmas = PriorOptions::default().gate_sigmas;
-    let mut prior_references = Vec::new();
-    for method in &args.prior_reference {
-        let mut groups = Vec::new();
-        for (label, conditions) in [("day", &DAY_CONDITIONS[..]), ("night", &NIGHT_CONDITIONS[..])] {
-            let in_gate = |s: Vec<Sample>, method_rows: Vec<&Row>| -> Vec<Sample> {
-                s.into_iter()
-                    .zip(method_rows)
-                    .filter(|(_, r)| r.agrees_with_prior(gate_sigmas))
-                    .map(|(s, _)| s)
-                    .collect()
-            };
-            let method_rows =
-                || rows.iter().filter(|r| r.method == *method && conditions.contains(&r.condition.as_str())).collect();
-            let held_out = in_gate(samples_by(method, conditions, &held_out), method_rows());
-            let needed = threshold_of(&held_out);
-            groups.push((label, in_gate(samples(method, conditions), method_rows()), held_out, needed));
+    let prior_groups = |agreeing: bool| {
+        let mut out = Vec::new();
+        for method in &args.prior_reference {
+            let mut groups = Vec::new();
+            for (label, conditions) in [("day", &DAY_CONDITIONS[..]), ("night", &NIGHT_CONDITIONS[..])] {
+                let method_rows =
+                    || rows.iter().filter(|r| r.method == *method && conditions.contains(&r.condition.as_str()));
+                let judged = |s: Vec<Sample>| -> Vec<Sample> {
+                    s.into_iter()
+                        .zip(method_rows())
+                        .filter(|(_, r)| r.prior && r.agrees_with_prior(gate_sigmas) == agreeing)
+                        .map(|(s, _)| s)
+                        .collect()
+                };
+                let held_out = judged(samples_by(method, conditions, &held_out));
+                let needed = threshold_of(&held_out);
+                groups.push((label, judged(samples(method, conditions)), held_out, needed));
+            }
+            if groups.iter().any(|g| !g.1.is_empty()) {
+                out.push((method.as_str(), groups));
+            }
         }
-        if groups.iter().any(|g| !g.1.is_empty()) {
-            prior_references.push((method.as_str(), groups));
-        }
-    }
-    let prior_threshold = (!prior_references.is_empty())
-        .then(|| prior_references.iter().flat_map(|(_, g)| g.iter().map(|g| g.3)).fold(0.0, f64::max));
+        out
+    };
+    let (prior_references, override_references) = (prior_groups(true), prior_groups(false));
+    let largest = |references: &[(&str, Vec<Group>)]| {
+        (!references.is_empty()).then(|| references.iter().flat_map(|(_, g)| g.iter().map(|g| g.3)).fold(0.0, f64::max))
+    };
+    let (prior_threshold, override_threshold) = (largest(&prior_references), largest(&override_references));
 
     let mut md = String::new();
     let _ = writeln!(
@@ -194,6 +201,22 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 let _ = writeln!(md, "| {method} | {:.2} | {:.2} |", groups[0].3, groups[1].3);
             }
             let _ = writeln!(md, "\n```rust\npub const DEFAULT_PRIOR_MIN_CONFIDENCE: f64 = {t:.2};\n```\n");
+            // Shown, not chosen: the fallback's few disagreeing night poses cannot place a
+            // threshold by this rule (it asks for none or one wrong among a hundred).
+            let _ = writeln!(
+                md,
+                "A pose that disagrees with its prior is reported only after the fallback to global retrieval, from `PriorOptions::override_confidence` on (default {:.2}, not chosen here). The same rule would need **{:.2}**:\n",
+                PriorOptions::default().override_confidence,
+                override_threshold.unwrap_or(1.0),
+            );
+            let _ = writeln!(
+                md,
+                "| method, pose disagreeing with its prior | needs by day | needs by night |\n| --- | --- | --- |"
+            );
+            for (method, groups) in &override_references {
+                let _ = writeln!(md, "| {method} | {:.2} | {:.2} |", groups[0].3, groups[1].3);
+            }
+            md.push('\n');
         }
         None => {
             let _ = writeln!(
@@ -221,8 +244,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
         sets.push((method.clone(), samples(method, &all)));
     }
     md.push('\n');
-    let with_prior = prior_references.iter().map(|(m, g)| (format!("{m}, agreeing with its prior"), g));
-    for (method, groups) in references.iter().map(|(m, g)| (m.to_string(), g)).chain(with_prior) {
+    let agreeing = prior_references.iter().map(|(m, g)| (format!("{m}, agreeing with its prior"), g));
+    let disagreeing = override_references.iter().map(|(m, g)| (format!("{m}, disagreeing with its prior"), g));
+    for (method, groups) in references.iter().map(|(m, g)| (m.to_string(), g)).chain(agreeing).chain(disagreeing) {
         for (label, fitted, held_out, _) in groups {
             let mut tables = vec![("fitted model", fitted)];
             if args.folds > 1 {
@@ -245,6 +269,10 @@ pub fn run(args: Args) -> Result<ExitCode> {
     println!("{md}");
     Ok(ExitCode::SUCCESS)
 }
+
+/// A lighting's fitted and out-of-fold samples of one reference method, and the threshold
+/// the out-of-fold ones need.
+type Group<'a> = (&'a str, Vec<Sample>, Vec<Sample>, f64);
 
 /// The confidence `model` gives the row's estimate (0 without one).
 fn row_confidence(model: &ConfidenceModel, r: &Row) -> f64 {
