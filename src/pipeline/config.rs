@@ -305,9 +305,11 @@ pub const DEFAULT_NIGHT_MIN_CONFIDENCE: f64 = 0.9;
 pub const DEFAULT_MIN_CONFIDENCE: f64 = DEFAULT_DAY_MIN_CONFIDENCE.max(DEFAULT_NIGHT_MIN_CONFIDENCE);
 
 /// The default acceptance threshold of a final pose that agrees with the query's prior
-/// ([`PriorOptions::min_confidence`]), day and night: chosen by `map-tools calibrate` as
-/// [`DEFAULT_DAY_MIN_CONFIDENCE`] is, on the poses of semloc's two modes with GNSS priors
-/// and in sequence mode that agree with their prior.
+/// ([`PriorOptions::min_confidence`]), day and night. `map-tools calibrate` applies the rule
+/// of [`DEFAULT_DAY_MIN_CONFIDENCE`] to the poses of semloc's two modes with GNSS priors and
+/// in sequence mode that agree with their prior: at most 0.1 % of them are wrong at any
+/// threshold on the tuning seeds, so this is calibrate's floor (`--min-threshold`), under
+/// which a pose its own confidence calls more likely wrong than right would be reported.
 pub const DEFAULT_PRIOR_MIN_CONFIDENCE: f64 = 0.5;
 
 /// Largest inlier set of a final-RANSAC local optimization by default (see

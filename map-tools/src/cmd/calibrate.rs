@@ -282,20 +282,21 @@ fn row_confidence(model: &ConfidenceModel, r: &Row) -> f64 {
 /// The four models, each fitted on its rows (`what` names the rows in errors). Without
 /// rows with a prior, the models with a prior are those without.
 fn fit_models(rows: &[&Row], l2: f64, what: &str) -> Result<ConfidenceModel> {
-    let fit = |semantic: bool, prior: bool| -> Result<Option<LogisticModel>> {
-        let group: Vec<&Row> = rows.iter().copied().filter(|r| r.semantic == semantic && r.prior == prior).collect();
-        if prior && !group.iter().any(|r| r.has_estimate) {
-            return Ok(None);
-        }
+    let group = |semantic: bool, prior: bool| -> Vec<&Row> {
+        rows.iter().copied().filter(|r| r.semantic == semantic && r.prior == prior).collect()
+    };
+    let fit = |semantic: bool, prior: bool| -> Result<LogisticModel> {
         let name =
             format!("{}{}", if semantic { "semantic" } else { "geometric" }, if prior { " with a prior" } else { "" });
-        fit_model(&group, l2).map(Some).with_context(|| format!("fitting the {name} model{what}"))
+        fit_model(&group(semantic, prior), l2).with_context(|| format!("fitting the {name} model{what}"))
+    };
+    let with_prior = |semantic: bool, without: LogisticModel| -> Result<LogisticModel> {
+        if group(semantic, true).iter().any(|r| r.has_estimate) { fit(semantic, true) } else { Ok(without) }
     };
     let (semantic, geometric) = (fit(true, false)?, fit(false, false)?);
-    let (semantic, geometric) = (semantic.context("no semantic rows")?, geometric.context("no geometric rows")?);
     Ok(ConfidenceModel {
-        semantic_with_prior: fit(true, true)?.unwrap_or(semantic),
-        geometric_with_prior: fit(false, true)?.unwrap_or(geometric),
+        semantic_with_prior: with_prior(true, semantic)?,
+        geometric_with_prior: with_prior(false, geometric)?,
         semantic,
         geometric,
     })

@@ -99,15 +99,19 @@ pub fn run(args: Args) -> Result<ExitCode> {
         args.k,
         args.night_k
     );
+    let prior_min_confidence = thresholds.prior;
     let with_prior = match args.priors {
-        true => format!("; a pose that agrees with its prior from {:.2}", thresholds.prior),
+        true => format!("; a pose that agrees with its prior from {prior_min_confidence:.2}"),
         false => String::new(),
     };
     let header = format!(
         "{header}Poses are reported from a confidence of {day_min_confidence:.2} by day and {night_min_confidence:.2} at night{with_prior}.\n"
     );
     let pairs = [("semloc semantic", "semloc plain"), ("paper semantic", "paper non-semantic")];
-    let thresholds = [("day", day_min_confidence), ("night", night_min_confidence)];
+    let mut thresholds = vec![("day", day_min_confidence), ("night", night_min_confidence)];
+    if args.priors {
+        thresholds.push(("prior", prior_min_confidence));
+    }
     let md = study::report::write(&args.out, &records, &header, &pairs, &thresholds)?;
     println!("{md}");
     println!(
