@@ -110,7 +110,8 @@ pub struct Args {
     pub night_min_confidence: Option<f64>,
     /// Report a pose that agrees with its query's prior (`--priors`, or odometry with
     /// `--odometry`) from this confidence on, day or night, in [0, 1]; a pose that
-    /// disagrees is judged as without a prior. Default `DEFAULT_PRIOR_MIN_CONFIDENCE`.
+    /// disagrees is judged as without a prior. Default: `--min-confidence` if given, else
+    /// `DEFAULT_PRIOR_MIN_CONFIDENCE`.
     #[arg(long, value_name = "C")]
     pub prior_min_confidence: Option<f64>,
     /// Position priors of the queries: a text file (`name x y z sigma_h sigma_v`, map

@@ -45,8 +45,8 @@ pub struct Args {
     #[arg(long, value_name = "C")]
     pub night_min_confidence: Option<f64>,
     /// Report a pose that agrees with its prior (the `--priors` methods) from this
-    /// confidence on (the localizer's --prior-min-confidence). Default
-    /// `DEFAULT_PRIOR_MIN_CONFIDENCE`.
+    /// confidence on (the localizer's --prior-min-confidence). Default: `--min-confidence`
+    /// if given, else `DEFAULT_PRIOR_MIN_CONFIDENCE`.
     #[arg(long, value_name = "C")]
     pub prior_min_confidence: Option<f64>,
     /// Also run semloc's semantic and plain modes with the worlds' GNSS priors and in

@@ -19,7 +19,7 @@ pub struct Thresholds {
     /// `DEFAULT_MIN_CONFIDENCE`, which meets both.
     pub unknown: f64,
     /// A pose that agrees with its query's prior, day or night (`PriorOptions::min_confidence`):
-    /// `--prior-min-confidence`, else `DEFAULT_PRIOR_MIN_CONFIDENCE`.
+    /// `--prior-min-confidence`, else `--min-confidence`, else `DEFAULT_PRIOR_MIN_CONFIDENCE`.
     pub prior: f64,
 }
 
@@ -43,7 +43,7 @@ impl Thresholds {
             day: min_confidence.unwrap_or(DEFAULT_DAY_MIN_CONFIDENCE),
             night: night_min_confidence.or(min_confidence).unwrap_or(DEFAULT_NIGHT_MIN_CONFIDENCE),
             unknown: min_confidence.unwrap_or(DEFAULT_MIN_CONFIDENCE),
-            prior: prior_min_confidence.unwrap_or(DEFAULT_PRIOR_MIN_CONFIDENCE),
+            prior: prior_min_confidence.or(min_confidence).unwrap_or(DEFAULT_PRIOR_MIN_CONFIDENCE),
         })
     }
 }
@@ -67,7 +67,7 @@ mod tests {
         );
         assert_eq!(
             Thresholds::from_flags(Some(0.5), None, None).unwrap(),
-            Thresholds { day: 0.5, night: 0.5, unknown: 0.5, prior }
+            Thresholds { day: 0.5, night: 0.5, unknown: 0.5, prior: 0.5 }
         );
         assert_eq!(
             Thresholds::from_flags(None, Some(0.2), Some(0.3)).unwrap(),
