@@ -94,6 +94,7 @@ impl FinalStage {
                 semantic_agreement: agreement(pose),
             });
         let keypoints = self.inliers.iter().filter_map(|&i| pool.pairs.get(i as usize));
+        let estimate = to_world(refined, origin);
         // A shift of the frame changes neither orientation nor centre errors: the local
         // frame's covariance is the world frame's.
         out.covariance = pose_covariance(refined, &pool.image_points, &pool.world_points, &self.inliers);
@@ -112,15 +113,11 @@ impl FinalStage {
             agreeing_candidates: inputs.temporary_poses.iter().filter(|(p, _)| !integrity::distinct(p, refined)).count()
                 as u32,
             posed_candidates: inputs.temporary_poses.len() as u32,
-            prior_distance: inputs.prior.map(|prior| {
-                let centre = to_world(refined, origin).center();
-                prior.distance2(centre, config.prior.check_margin).max(0.0).sqrt()
-            }),
+            prior_distance: inputs.prior.map(|prior| prior.check_distance(estimate.center(), &config.prior)),
             residual_ratio: out.covariance.map_or(1.0, |c| c.residual_sigma / threshold),
             position_sigma: out.covariance.map_or(f64::INFINITY, |c| c.position_sigma_max()),
         };
         out.confidence = config.confidence.confidence(&out.evidence);
-        let estimate = to_world(refined, origin);
         out.estimate = Some(estimate);
         // A pose in the prior's gate is judged by the prior's threshold; one outside it by
         // the general one (and then by `judge_prior`).

@@ -428,7 +428,8 @@ fn judge_prior(out: &mut Localization, prior: &Prior, options: &PriorOptions, fe
         outcome.agrees = false;
         return;
     };
-    let distance = prior.distance2(estimate.center(), options.check_margin).max(0.0).sqrt();
+    // The final stage has measured it, except for retrieval mode's estimate.
+    let distance = out.evidence.prior_distance.unwrap_or_else(|| prior.check_distance(estimate.center(), options));
     outcome.distance = Some(distance);
     outcome.agrees = distance <= options.gate_sigmas;
     let overruled = fell_back && out.confidence >= options.override_confidence;

@@ -75,6 +75,13 @@ impl Prior {
         let d = point - self.position;
         d.dot(inflated.inverse() * d)
     }
+
+    /// How far a pose's camera centre `centre` (world frame, map units) is from the prior,
+    /// in standard deviations of the covariance widened by `options.check_margin`: the
+    /// distance the final check compares with `options.gate_sigmas`.
+    pub fn check_distance(&self, centre: DVec3, options: &PriorOptions) -> f64 {
+        self.distance2(centre, options.check_margin).max(0.0).sqrt()
+    }
 }
 
 /// How priors are used.

@@ -72,16 +72,22 @@ pub fn run(args: Args) -> Result<ExitCode> {
     ensure!(!rows.is_empty(), "no localizer records in the given files");
     let model = fit_models(&rows.iter().collect::<Vec<_>>(), args.l2, "")?;
     let out_of_fold = out_of_fold_confidences(&rows, args.folds, args.l2, &model)?;
-    let samples_by = |method: &str, conditions: &[&str], confidence_of: &dyn Fn(usize, &Row) -> f64| -> Vec<Sample> {
+    // The samples of `method` in `conditions` whose rows `keep` accepts, each with its
+    // confidence from `confidence_of` (given the row's index).
+    let samples_by = |method: &str,
+                      conditions: &[&str],
+                      keep: &dyn Fn(&Row) -> bool,
+                      confidence_of: &dyn Fn(usize, &Row) -> f64|
+     -> Vec<Sample> {
         rows.iter()
             .enumerate()
-            .filter(|(_, r)| r.method == method && conditions.contains(&r.condition.as_str()))
+            .filter(|(_, r)| r.method == method && conditions.contains(&r.condition.as_str()) && keep(r))
             .map(|(i, r)| r.sample(confidence_of(i, r)))
             .collect()
     };
     let fitted = |_: usize, r: &Row| row_confidence(&model, r);
     let held_out = |i: usize, _: &Row| out_of_fold[i];
-    let samples = |method: &str, conditions: &[&str]| samples_by(method, conditions, &fitted);
+    let samples = |method: &str, conditions: &[&str]| samples_by(method, conditions, &|_| true, &fitted);
     // Both the counted and the expected share must hold: a group with a handful of
     // confident wrong poses (the tuning seeds' nights have four) counts its rate with a
     // large error, while the calibrated confidences give its expectation smoothly.
@@ -95,16 +101,21 @@ pub fn run(args: Args) -> Result<ExitCode> {
             })
             .unwrap_or(1.0)
     };
-    // Per reference method and lighting: the fitted and the out-of-fold samples, and the
-    // threshold the out-of-fold ones need.
+    // Per lighting, the fitted and the out-of-fold samples of `method`'s rows that `keep`
+    // accepts, and the threshold the out-of-fold ones need.
+    let groups_of = |method: &str, keep: &dyn Fn(&Row) -> bool| -> Vec<Group> {
+        [("day", &DAY_CONDITIONS[..]), ("night", &NIGHT_CONDITIONS[..])]
+            .into_iter()
+            .map(|(label, conditions)| {
+                let out_of_fold = samples_by(method, conditions, keep, &held_out);
+                let needed = threshold_of(&out_of_fold);
+                (label, samples_by(method, conditions, keep, &fitted), out_of_fold, needed)
+            })
+            .collect()
+    };
     let mut references = Vec::new();
     for method in &args.reference {
-        let mut groups = Vec::new();
-        for (label, conditions) in [("day", &DAY_CONDITIONS[..]), ("night", &NIGHT_CONDITIONS[..])] {
-            let held_out = samples_by(method, conditions, &held_out);
-            let needed = threshold_of(&held_out);
-            groups.push((label, samples(method, conditions), held_out, needed));
-        }
+        let groups = groups_of(method, &|_| true);
         ensure!(groups.iter().any(|g| !g.1.is_empty()), "no records of the reference method {method:?}");
         references.push((method.as_str(), groups));
     }
@@ -115,29 +126,13 @@ pub fn run(args: Args) -> Result<ExitCode> {
     // The prior's threshold judges the poses that agree with their prior, day and night;
     // the override threshold those of the fallback that disagree with it (a GNSS outlier).
     let gate_sigmas = PriorOptions::default().gate_sigmas;
-    let prior_groups = |agreeing: bool| {
-        let mut out = Vec::new();
-        for method in &args.prior_reference {
-            let mut groups = Vec::new();
-            for (label, conditions) in [("day", &DAY_CONDITIONS[..]), ("night", &NIGHT_CONDITIONS[..])] {
-                let method_rows =
-                    || rows.iter().filter(|r| r.method == *method && conditions.contains(&r.condition.as_str()));
-                let judged = |s: Vec<Sample>| -> Vec<Sample> {
-                    s.into_iter()
-                        .zip(method_rows())
-                        .filter(|(_, r)| r.prior && r.agrees_with_prior(gate_sigmas) == agreeing)
-                        .map(|(s, _)| s)
-                        .collect()
-                };
-                let held_out = judged(samples_by(method, conditions, &held_out));
-                let needed = threshold_of(&held_out);
-                groups.push((label, judged(samples(method, conditions)), held_out, needed));
-            }
-            if groups.iter().any(|g| !g.1.is_empty()) {
-                out.push((method.as_str(), groups));
-            }
-        }
-        out
+    let prior_groups = |agreeing: bool| -> Vec<(&str, Vec<Group>)> {
+        let judged = |r: &Row| r.prior && r.agrees_with_prior(gate_sigmas) == agreeing;
+        args.prior_reference
+            .iter()
+            .map(|method| (method.as_str(), groups_of(method, &judged)))
+            .filter(|(_, groups)| groups.iter().any(|g| !g.1.is_empty()))
+            .collect()
     };
     let (prior_references, override_references) = (prior_groups(true), prior_groups(false));
     let largest = |references: &[(&str, Vec<Group>)]| {
