@@ -213,6 +213,14 @@ pub struct LocalizerConfig {
     pub min_confidence: f64,
     /// How position priors gate retrieval and check the final pose.
     pub prior: PriorOptions,
+    /// When the final pose is rejected, refine its second mode (the strongest distinct
+    /// temporary pose) on the pool and judge it as the final pose is; report it if it is
+    /// accepted. The final RANSAC votes by the candidates' weights, and at an aliased place
+    /// the right copy can lose that vote while its own evidence is stronger. Only rejected
+    /// queries change. Default false: on the held-out worlds it reports more right poses,
+    /// but the night's wrong share of semantic mode rises above the 1 % target
+    /// (docs/accuracy.md).
+    pub second_mode_retry: bool,
     /// Wall-clock budget of one query; when it passes, the localizer finishes with what it
     /// has and marks the result degraded. Default none.
     pub deadline: Option<Duration>,
@@ -277,6 +285,7 @@ impl Default for LocalizerConfig {
             confidence: DEFAULT_CONFIDENCE,
             min_confidence: DEFAULT_MIN_CONFIDENCE,
             prior: PriorOptions::default(),
+            second_mode_retry: false,
             deadline: None,
             seed: 0x005E_310C,
             candidate_ransac_budget: 15_000,

@@ -55,7 +55,13 @@ impl FinalStage {
 
     /// The evidence for the refined final pose `refined` (local frame), its covariance,
     /// confidence and status, into `out`; `out.pose` is set when the pose is reported.
-    pub(super) fn assess<D: AsRef<[u8]>>(&self, inputs: &AssessInputs<'_, D>, refined: &Pose, out: &mut Localization) {
+    /// Returns the second mode (local frame), if there is one.
+    pub(super) fn assess<D: AsRef<[u8]>>(
+        &self,
+        inputs: &AssessInputs<'_, D>,
+        refined: &Pose,
+        out: &mut Localization,
+    ) -> Option<Pose> {
         let config = inputs.config;
         let pool = inputs.pool;
         let focal = inputs.camera.mean_focal();
@@ -77,22 +83,22 @@ impl FinalStage {
         };
         let semantic_agreement = agreement(refined);
         let origin = inputs.map.meta().origin();
-        let second_mode = inputs
+        let second_mode_pose = inputs
             .temporary_poses
             .iter()
             .filter(|(pose, _)| integrity::distinct(pose, refined))
             .take(SECOND_MODE_CANDIDATES)
             .map(|(pose, _)| (pose, consistent(pose)))
             .max_by_key(|(_, (count, _))| *count)
-            .filter(|(_, (count, _))| *count > 0)
-            .map(|(pose, (count, mass))| SecondMode {
-                pose: to_world(pose, origin),
-                inliers: count,
-                inlier_ratio: f64::from(count) / f64::from(best_count.max(1)),
-                weight_ratio: if best_mass > 0.0 { mass / best_mass } else { 1.0 },
-                distance: pose.position_error(refined),
-                semantic_agreement: agreement(pose),
-            });
+            .filter(|(_, (count, _))| *count > 0);
+        let second_mode = second_mode_pose.map(|(pose, (count, mass))| SecondMode {
+            pose: to_world(pose, origin),
+            inliers: count,
+            inlier_ratio: f64::from(count) / f64::from(best_count.max(1)),
+            weight_ratio: if best_mass > 0.0 { mass / best_mass } else { 1.0 },
+            distance: pose.position_error(refined),
+            semantic_agreement: agreement(pose),
+        });
         let keypoints = self.inliers.iter().filter_map(|&i| pool.pairs.get(i as usize));
         let estimate = to_world(refined, origin);
         // A shift of the frame changes neither orientation nor centre errors: the local
@@ -132,6 +138,7 @@ impl FinalStage {
             let model = config.confidence.for_evidence(&out.evidence);
             out.status = Status::Rejected(model.weakest(&out.evidence.features()));
         }
+        second_mode_pose.map(|(pose, _)| *pose)
     }
 
     /// The final pose (local frame) from the pooled correspondences, if RANSAC finds one
@@ -198,9 +205,51 @@ impl FinalStage {
         self.inliers.clear();
         let flags = self.ransac.inliers().iter().enumerate();
         self.inliers.extend(flags.filter(|(_, inlier)| **inlier).map(|(i, _)| i as u32));
+        self.keep_distinct_inliers(pool);
+        self.refine_on_inliers(config, pool, focal_px, pose, workers)
+    }
+
+    /// A second mode `pose` (local frame) refined as the final pose is, on the pooled
+    /// matches within the final RANSAC's threshold of it, and their number; `None` when
+    /// fewer than `config.min_inliers` of them are distinct (a pose the final RANSAC did
+    /// not choose needs its own support, not the same match pooled many times).
+    pub(super) fn refine_second_mode(
+        &mut self,
+        config: &LocalizerConfig,
+        pool: &Pool,
+        focal_px: f64,
+        pose: &Pose,
+        workers: Option<&mut Workers>,
+    ) -> Option<(Pose, u32)> {
+        let threshold = config.final_ransac.max_error_px / focal_px;
+        self.inliers.clear();
+        // At most the pool's size, the capacity: never reallocates.
+        let within = integrity::within(pose, &pool.image_points, &pool.world_points, threshold * threshold);
+        self.inliers.extend(within.map(|i| i as u32));
+        let pooled = self.inliers.len() as u32;
+        self.keep_distinct_inliers(pool);
+        if (self.inliers.len() as u32) < config.min_inliers {
+            return None;
+        }
+        Some((self.refine_on_inliers(config, pool, focal_px, pose, workers), pooled))
+    }
+
+    /// Keeps one of each distinct (keypoint, map point) among `self.inliers`.
+    fn keep_distinct_inliers(&mut self, pool: &Pool) {
         let pairs = &pool.pairs;
         self.inliers.sort_unstable_by_key(|&i| (pairs[i as usize], i));
         self.inliers.dedup_by_key(|i| pairs[*i as usize]);
+    }
+
+    /// The refinement on the distinct pool indices in `self.inliers`.
+    fn refine_on_inliers(
+        &mut self,
+        config: &LocalizerConfig,
+        pool: &Pool,
+        focal_px: f64,
+        pose: &Pose,
+        workers: Option<&mut Workers>,
+    ) -> Pose {
         let threshold = config.refinement_loss_px / focal_px;
         let options = RefineOptions::default().max_iterations(config.final_ransac.final_iterations);
         let (refined, _) = refine_pose_summed(

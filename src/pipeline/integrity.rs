@@ -364,22 +364,29 @@ pub(super) fn consistent_with(
     weights: &[f64],
     threshold2: f64,
 ) -> (u32, f64) {
-    let r = pose.rotation_matrix();
-    let t = pose.translation;
     let mut count = 0u32;
     let mut mass = 0.0;
-    for (i, (x, world)) in image_points.iter().zip(world_points).enumerate() {
-        let p = r * *world + t;
-        if !(p.z > 1e-12) {
-            continue;
-        }
-        let e = DVec2::new(p.x / p.z, p.y / p.z) - *x;
-        if e.length_squared() < threshold2 {
-            count += 1;
-            mass += weights.get(i).copied().filter(|w| *w > 0.0).unwrap_or(0.0);
-        }
+    for i in within(pose, image_points, world_points, threshold2) {
+        count += 1;
+        mass += weights.get(i).copied().filter(|w| *w > 0.0).unwrap_or(0.0);
     }
     (count, mass)
+}
+
+/// The indices of the correspondences in front of `pose` (local frame) whose squared
+/// normalized-plane reprojection error is below `threshold2`.
+pub(super) fn within<'a>(
+    pose: &Pose,
+    image_points: &'a [DVec2],
+    world_points: &'a [DVec3],
+    threshold2: f64,
+) -> impl Iterator<Item = usize> + 'a {
+    let r = pose.rotation_matrix();
+    let t = pose.translation;
+    image_points.iter().zip(world_points).enumerate().filter_map(move |(i, (x, world))| {
+        let p = r * *world + t;
+        (p.z > 1e-12 && (DVec2::new(p.x / p.z, p.y / p.z) - *x).length_squared() < threshold2).then_some(i)
+    })
 }
 
 /// Whether two poses are distinct hypotheses (see [`DISTINCT_M`]).

@@ -315,7 +315,28 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Localizer<D, M> {
                 temporary_poses: &self.temporary_poses,
                 prior: query.prior.as_ref(),
             };
-            self.final_stage.assess(&inputs, &refined, &mut out);
+            let second_mode = self.final_stage.assess(&inputs, &refined, &mut out);
+            // A rejected pose may have lost the final RANSAC's vote to an aliased copy: its
+            // second mode gets the same judgement (`LocalizerConfig::second_mode_retry`).
+            if self.config.second_mode_retry
+                && matches!(out.status, Status::Rejected(_))
+                && let Some(second_mode) = second_mode
+                && let Some((second, inliers)) = self.final_stage.refine_second_mode(
+                    &self.config,
+                    &self.pool_stage,
+                    focal,
+                    &second_mode,
+                    self.pool.as_mut(),
+                )
+            {
+                let mut retried = out.clone();
+                retried.inliers = inliers;
+                self.final_stage.assess(&inputs, &second, &mut retried);
+                if retried.status == Status::Localized {
+                    retried.from_second_mode = true;
+                    out = retried;
+                }
+            }
             out.timings.integrity_us = micros(t);
         }
         Ok(out)

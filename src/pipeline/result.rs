@@ -103,6 +103,10 @@ pub struct Localization {
     pub evidence: Evidence,
     /// What the query's prior did, when it had one.
     pub prior: Option<PriorOutcome>,
+    /// The final estimate is the final RANSAC's second mode: its first pose was rejected,
+    /// and the second mode, refined and judged the same way, was reported
+    /// ([`crate::LocalizerConfig::second_mode_retry`]).
+    pub from_second_mode: bool,
     /// Final inliers.
     pub inliers: u32,
     /// Pooled 2D-3D matches the final RANSAC saw.
@@ -136,6 +140,7 @@ impl Localization {
             covariance: None,
             evidence: Evidence::default(),
             prior: None,
+            from_second_mode: false,
             inliers: 0,
             pooled_matches: 0,
             iterations: 0,

@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use semloc::pipeline::LocalizerConfig;
 
 use crate::localize::Thresholds;
+use crate::localize::method::MethodArg;
 use crate::study::{self, StudyMethod, StudyOptions};
 use crate::synth::Size;
 
@@ -53,6 +54,10 @@ pub struct Args {
     /// sequence mode (odometry through the tracker).
     #[arg(long)]
     pub priors: bool,
+    /// semloc's methods take a second look at a rejected pose (`localize
+    /// --second-mode-retry`); the paper's never do. Default false.
+    #[arg(long, value_name = "BOOL")]
+    pub second_mode_retry: Option<bool>,
 }
 
 /// Runs the subcommand.
@@ -71,6 +76,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
             let mut methods = StudyMethod::defaults();
             if args.priors {
                 methods.extend(StudyMethod::with_priors());
+            }
+            for m in methods.iter_mut().filter(|m| m.method.method == MethodArg::Semloc) {
+                m.method.second_mode_retry = args.second_mode_retry;
             }
             methods
         },
@@ -95,7 +103,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
         args.min_confidence.map_or(String::new(), |c| format!(" --min-confidence {c}"))
             + &args.night_min_confidence.map_or(String::new(), |c| format!(" --night-min-confidence {c}"))
             + &args.prior_min_confidence.map_or(String::new(), |c| format!(" --prior-min-confidence {c}"))
-            + if args.priors { " --priors" } else { "" },
+            + if args.priors { " --priors" } else { "" }
+            + &args.second_mode_retry.map_or(String::new(), |b| format!(" --second-mode-retry {b}")),
         args.k,
         args.night_k
     );

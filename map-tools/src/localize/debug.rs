@@ -51,12 +51,16 @@ pub fn write_debug<D: AsRef<[u8]>>(dir: &Path, map: &Map<D>, query: &LoadedQuery
     Ok(())
 }
 
-/// The title of a query's debug pictures: its status, confidence and, for a rejection, why.
+/// The title of a query's debug pictures: its status (and whether the pose is the second
+/// mode of a rejected one), confidence and, for a rejection, why.
 pub fn verdict(loc: &Localization) -> String {
     let second = loc.evidence.second_mode.map_or(String::new(), |m| {
         format!(", second mode {:.0} m away explains {:.0} % as much", m.distance, 100.0 * m.inlier_ratio)
     });
     match loc.status {
+        Status::Localized if loc.from_second_mode => {
+            format!("localized from the second mode, confidence {:.2}{second}", loc.confidence)
+        }
         Status::Localized => format!("localized, confidence {:.2}{second}", loc.confidence),
         Status::Rejected(reason) => format!("rejected ({}), confidence {:.2}{second}", reason.name(), loc.confidence),
         Status::NotLocalized => "not localized".to_string(),

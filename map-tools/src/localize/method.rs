@@ -84,6 +84,11 @@ pub struct MethodArgs {
     /// does not say).
     #[arg(long, value_name = "N")]
     pub min_candidate_matches: Option<usize>,
+    /// When the final pose is rejected, judge its second mode as the final pose and report
+    /// it if accepted (`LocalizerConfig::second_mode_retry`). Default false (more right
+    /// poses, but more wrong ones at night: docs/accuracy.md).
+    #[arg(long, value_name = "BOOL")]
+    pub second_mode_retry: Option<bool>,
 }
 
 impl MethodArgs {
@@ -99,6 +104,7 @@ impl MethodArgs {
             ratio: None,
             min_inliers: None,
             min_candidate_matches: None,
+            second_mode_retry: None,
         }
     }
 
@@ -127,6 +133,7 @@ impl MethodArgs {
         config.ratio = self.ratio.unwrap_or(defaults.ratio);
         config.min_inliers = self.min_inliers.unwrap_or(defaults.min_inliers);
         config.min_candidate_matches = self.min_candidate_matches.unwrap_or(defaults.min_candidate_matches);
+        config.second_mode_retry = self.second_mode_retry.unwrap_or(defaults.second_mode_retry);
     }
 
     /// A short name for tables: `semloc`, `paper`, or the preset with its overrides.
@@ -148,6 +155,7 @@ impl MethodArgs {
         add("ratio", self.ratio.map(|r| r.to_string()));
         add("min-inliers", self.min_inliers.map(|n| n.to_string()));
         add("min-candidate-matches", self.min_candidate_matches.map(|n| n.to_string()));
+        add("second-mode-retry", self.second_mode_retry.map(|b| b.to_string()));
         label
     }
 }
@@ -164,6 +172,10 @@ mod tests {
         assert_eq!(config.pooling, Pooling::AllMatches);
         assert!(!config.final_ransac.weighted_scoring && !config.merge_duplicate_matches);
         assert_eq!(config.zero_score_weight, 0.0);
+        assert!(!config.second_mode_retry, "the paper has no second look at a rejected pose");
+        let mut config = LocalizerConfig::default();
+        MethodArgs { second_mode_retry: Some(true), ..MethodArgs::preset(MethodArg::Semloc) }.apply(&mut config);
+        assert!(config.second_mode_retry);
 
         let semloc = MethodArgs::preset(MethodArg::Semloc);
         let mut config = LocalizerConfig::default();
@@ -172,6 +184,7 @@ mod tests {
         assert_eq!(config.pooling, defaults.pooling);
         assert_eq!(config.semantic_weighting, defaults.semantic_weighting);
         assert_eq!(config.final_ransac.weighted_scoring, defaults.final_ransac.weighted_scoring);
+        assert_eq!(config.second_mode_retry, defaults.second_mode_retry);
 
         let mixed = MethodArgs { pooling: Some(PoolingArg::All), ..MethodArgs::preset(MethodArg::Semloc) };
         let mut config = LocalizerConfig::default();

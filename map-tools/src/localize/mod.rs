@@ -284,6 +284,7 @@ pub fn stats_json<D: AsRef<[u8]>>(
                     "distance": p.distance,
                     "agrees": p.agrees,
                 })),
+                "from_second_mode": loc.from_second_mode,
                 "inliers": loc.inliers,
                 "pooled_matches": loc.pooled_matches,
                 "iterations": loc.iterations,

@@ -183,6 +183,9 @@ pub struct QueryRecord {
     pub semantic: bool,
     /// Whether the query had a prior (the features include its distance).
     pub prior: bool,
+    /// Whether the estimate is the final RANSAC's second mode, taken after the first pose
+    /// was rejected (`Localization::from_second_mode`).
+    pub from_second_mode: bool,
     /// Normalised position error of the estimate under its covariance (Mahalanobis),
     /// when both exist.
     pub mahalanobis: Option<f64>,
@@ -283,6 +286,7 @@ fn record(
         features: [0.0; semloc::pipeline::integrity::NUM_FEATURES],
         semantic: false,
         prior: false,
+        from_second_mode: false,
         mahalanobis: None,
         outcome: Outcome::Error,
         micros: 0,
@@ -296,6 +300,7 @@ fn record(
     r.features = loc.evidence.features();
     r.semantic = loc.evidence.semantic_agreement.is_some();
     r.prior = loc.evidence.prior_distance.is_some();
+    r.from_second_mode = loc.from_second_mode;
     r.mahalanobis = match (loc.estimate, &loc.covariance) {
         (Some(estimate), Some(c)) => c.position_mahalanobis2(estimate.center() - truth.center()).map(f64::sqrt),
         _ => None,

@@ -377,7 +377,7 @@ pub fn records_csv(records: &[QueryRecord]) -> String {
         csv.push(',');
         csv.push_str(name);
     }
-    csv.push('\n');
+    csv.push_str(",from_second_mode\n");
     for r in records {
         let _ = write!(
             csv,
@@ -402,7 +402,7 @@ pub fn records_csv(records: &[QueryRecord]) -> String {
         for f in r.features {
             let _ = write!(csv, ",{f}");
         }
-        csv.push('\n');
+        let _ = writeln!(csv, ",{}", r.from_second_mode as u8);
     }
     csv
 }
