@@ -261,9 +261,15 @@ pub fn bar_chart_png(path: impl AsRef<Path>, title: &str, bars: &[(String, f64, 
         .unwrap_or(0);
     let label_area = widest_label.saturating_add(20).clamp(40, 450);
 
+    // A long title (a query's name, verdict and second mode) shrinks to fit the width.
+    let fits = |size: u32| {
+        let style = TextStyle::from((FONT, f64::from(size)).into_font());
+        root.estimate_text_size(title, &style).is_ok_and(|(w, _)| w <= 970)
+    };
+    let caption_size = (12..=24).rev().find(|&size| fits(size)).unwrap_or(12);
     let rows = n as f64;
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FONT, 24))
+        .caption(title, (FONT, f64::from(caption_size)))
         .margin(15)
         .x_label_area_size(40)
         .y_label_area_size(label_area)
