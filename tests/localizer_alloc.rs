@@ -42,6 +42,9 @@ fn localize_does_not_allocate() {
             config.mode = mode;
             // With two threads, split the retrieval scan over both workers even on tiny.
             config.parallel_retrieval_min_images = 0;
+            // The opt-in second look at a rejected pose allocates nothing either (it takes
+            // plain mode's night poses on tiny back to the right copy).
+            config.second_mode_retry = threads == 2;
             localizers.push((threads, mode, Localizer::new(&map, config).unwrap()));
         }
     }
@@ -58,9 +61,12 @@ fn localize_does_not_allocate() {
         let (threads, mode) = (*threads, *mode);
         let priors: Vec<_> =
             tiny.queries.iter().flat_map(|q| [prior_of(&q.name, 10.0), prior_of(&q.name, 300.0)]).collect();
+        // Poses localized, and those of them from the second look.
         let run = |localizer: &mut Localizer<_, _>, q: &LoadedQuery, prior| {
-            let with = localizer.localize(&Query { prior, ..common::query(q) }).unwrap().success() as usize;
-            localizer.localize(&common::query(q)).unwrap().success() as usize + with
+            let with = localizer.localize(&Query { prior, ..common::query(q) }).unwrap();
+            let without = localizer.localize(&common::query(q)).unwrap();
+            let count = |f: fn(&semloc::pipeline::Localization) -> bool| f(&with) as usize + f(&without) as usize;
+            (count(|l| l.success()), count(|l| l.success() && l.from_second_mode))
         };
         // Warm-up, one query with each kind of prior: thread-local latches of the pool are
         // set up on first use. Any other first-use allocation (a path only a later query
@@ -73,16 +79,20 @@ fn localize_does_not_allocate() {
         // rounds of the tiny world's 24 queries are still 96 calls per localizer).
         let rounds = std::env::var("SEMLOC_ALLOC_ROUNDS").ok().and_then(|r| r.parse().ok()).unwrap_or(4);
         let region = Region::new(GLOBAL);
-        let mut localized = 0;
+        let (mut localized, mut second_looks) = (0, 0);
         for round in 0..rounds {
             for (i, q) in tiny.queries.iter().enumerate() {
-                localized += run(localizer, q, priors[2 * i + round % 2]);
+                let (l, s) = run(localizer, q, priors[2 * i + round % 2]);
+                (localized, second_looks) = (localized + l, second_looks + s);
             }
         }
         let stats = region.change();
         assert_eq!(stats.allocations, 0, "{threads} threads, {mode:?}: {stats:?}");
         assert_eq!(stats.reallocations, 0, "{threads} threads, {mode:?}: {stats:?}");
         assert!(localized > 0, "{mode:?} localized nothing");
+        if threads == 2 && mode == Mode::Plain {
+            assert!(second_looks > 0, "the measured rounds never took the second look");
+        }
     }
 
     // A drive through the tracker, odometry from the ground truth, with one GNSS fix.
