@@ -3,7 +3,8 @@
 //!
 //! `Throughput::Elements(n_query * n_db * dim)`: criterion's "elements/s" are
 //! multiply-adds per second. After the criterion runs, a summary line per kernel compares
-//! the matcher's own best time with `peak_madd_rate` measured in the same process.
+//! the matcher's own best time with the `PeakRates` of its instruction, measured in the same
+//! process.
 //!
 //! The `pipeline_shape` case mimics one query of the city world: 730 query features (not
 //! a multiple of the 64-query register tile) against 30 images of 982 descriptors, each
@@ -13,10 +14,7 @@
 //! Run: `cargo bench --bench matching -- --warm-up-time 1 --measurement-time 3`
 
 use criterion::{BenchmarkId, Criterion, Throughput};
-use semloc::matching::{
-    DescriptorKind, Kernel, MatchScratch, Matcher, PreparedQuery, RatioMatch, peak_fma_rate, peak_madd_rate,
-    peak_matching_rate,
-};
+use semloc::matching::{DescriptorKind, Kernel, MatchScratch, Matcher, PeakRates, PreparedQuery, RatioMatch};
 use semloc::rng::SplitMix64;
 use std::hint::black_box;
 use std::time::Instant;
@@ -156,8 +154,8 @@ fn main() {
     criterion.final_summary();
     println!("\nmatcher vs. peak multiply-add rate of the same instruction (one core):");
     for &kernel in &kernels {
-        let int_peak = peak_madd_rate(kernel);
-        let fma_peak = peak_fma_rate(kernel);
+        let peaks = PeakRates::measure(kernel);
+        let (int_peak, fma_peak) = (peaks.madd, peaks.fma);
         println!(
             "  {:<10} peak {:>7.1} G int madd/s ({}), {:>7.1} G f32 FMA/s",
             kernel.name(),
@@ -173,15 +171,10 @@ fn main() {
             fma_peak / 1e9
         );
         for &(kind, n_images, k, rate, seconds) in summary.iter().filter(|s| s.2 == kernel) {
-            // The instruction this kind's matcher is built on (AVX2 multiplies I4 and I2
-            // codes with `vpmaddubsw`).
-            let (peak, of) = match kind {
-                DescriptorKind::F16 => (fma_peak, ""),
-                _ if kind.is_packed() && kernel == Kernel::Avx2 => {
-                    (peak_matching_rate(kernel, kind), " (vpmaddubsw+vpaddw ymm)")
-                }
-                _ => (int_peak, ""),
-            };
+            // The instruction this kind's matcher is built on, named where it is not the
+            // kernel's integer multiply-add or FMA above.
+            let of = if kind.matched_as_codes(kernel) { " (vpmaddubsw+vpaddw ymm)" } else { "" };
+            let peak = peaks.matching(kind);
             let _ = k;
             println!(
                 "    {kind:?} 2048 x {n_images:>2} x 1000: {:>8.3} ms, {:>7.1} G madd/s = {:>5.1}% of peak{of}",

@@ -50,7 +50,7 @@ pub use projection::{DescriptorProjector, ProjectionError};
 
 /// The machine's multiply-add limits that `map-tools bench` measures the matcher against.
 #[cfg(feature = "tools")]
-pub use crate::sys::probes::{peak_fma_rate, peak_madd_rate, peak_matching_rate};
+pub use crate::sys::probes::{PeakRates, peak_fma_rate, peak_madd_rate};
 pub use crate::sys::simd::Kernel;
 use crate::sys::simd::{self, BestF32, BestInt, F32Tile, IntTile, match_lanes, neon_row_bytes};
 use zerocopy::FromBytes;
@@ -134,9 +134,17 @@ impl DescriptorKind {
         }
     }
 
-    /// Codes narrower than a byte, spread to int8 before matching.
+    /// Codes narrower than a byte (I4, I2): spread to int8 before matching, or multiplied as
+    /// codes where [`Self::matched_as_codes`].
     pub fn is_packed(self) -> bool {
         matches!(self, Self::I4 | Self::I2)
+    }
+
+    /// `kernel` (as [`Kernel::resolve`] gives it) multiplies this kind's codes rather than
+    /// their int8 values: I4 and I2 on AVX2 (`vpmaddubsw` takes the codes unsigned, and their
+    /// small range lets it sum in i16). Every other kernel spreads the codes to int8 first.
+    pub fn matched_as_codes(self, kernel: Kernel) -> bool {
+        self.is_packed() && kernel == Kernel::Avx2
     }
 
     /// I4, I2: each element as an unsigned code `u` whose int8 value is `(u << shift) -
@@ -167,12 +175,6 @@ struct CodeForm {
     max_code: u8,
     shift: u32,
     offset: i32,
-}
-
-/// The kernel multiplies the codes of `kind` rather than their int8 values: I4 and I2 on
-/// AVX2 (`vpmaddubsw` takes the codes unsigned, and their small range lets it sum in i16).
-fn uses_codes(kind: DescriptorKind, kernel: Kernel) -> bool {
-    kind.is_packed() && kernel == Kernel::Avx2
 }
 
 /// Spreads I4 or I2 rows into rows of `dim.div_ceil(4) * 4` code bytes (see
@@ -419,7 +421,7 @@ impl PreparedQuery {
         let (mut bytes, mut wide, mut floats, mut norms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut code_offsets = Vec::new();
         match (kind.is_integer(), kernel) {
-            _ if uses_codes(kind, kernel) => {
+            _ if kind.matched_as_codes(kernel) => {
                 bytes = vec![0; padded * dim.div_ceil(4) * 4];
                 code_offsets = vec![0; padded];
             }
@@ -537,7 +539,7 @@ impl PreparedQuery {
                         }
                     }
                 }
-                Kernel::Avx2 if uses_codes(self.kind, self.kernel) => {
+                Kernel::Avx2 if self.kind.matched_as_codes(self.kernel) => {
                     // Group g, chunk k: 32 bytes = 8 lanes x 4 bytes, zero past `dim`.
                     let quads = dim.div_ceil(4);
                     let offset = self.kind.code_form().map_or(0, |form| form.offset);
@@ -625,7 +627,7 @@ impl MatchScratch {
             best2_f32: vec![0.0; f32_len],
             index1: vec![0; padded],
             corrections: vec![0; if integer { TILE } else { 0 }],
-            tile_wide: if integer && query.kernel == Kernel::Avx2 && !uses_codes(query.kind, query.kernel) {
+            tile_wide: if integer && query.kernel == Kernel::Avx2 && !query.kind.matched_as_codes(query.kernel) {
                 vec![0; TILE * dim.div_ceil(2) * 2]
             } else {
                 Vec::new()
@@ -718,7 +720,7 @@ impl MatchScratch {
             _ => 0,
         };
         #[cfg(target_arch = "x86_64")]
-        if uses_codes(self.kind, self.kernel) {
+        if self.kind.matched_as_codes(self.kernel) {
             self.match_codes(query, db);
             return;
         }

@@ -8,6 +8,7 @@
 //! run only after [`Kernel::resolve`] confirmed the CPU has its instruction set.
 
 use super::simd::Kernel;
+use crate::matching::DescriptorKind;
 
 /// Multiply-adds per second of a register-only loop of the instruction the integer matcher
 /// of `kernel` uses, on the calling thread: `vpdpbusd zmm` (64 per instruction) for
@@ -37,17 +38,49 @@ pub fn peak_madd_rate(kernel: Kernel) -> f64 {
     })
 }
 
-/// Multiply-adds per second of the instruction that matches descriptors of `kind` with
-/// `kernel`: [`peak_madd_rate`], except for I4 and I2 codes on AVX2, which `vpmaddubsw ymm` +
-/// `vpaddw ymm` (32 per pair) multiplies, and F16, which [`peak_fma_rate`] bounds. Takes about
-/// 0.1 s.
-pub fn peak_matching_rate(kernel: Kernel, kind: crate::matching::DescriptorKind) -> f64 {
-    let kernel = kernel.resolve();
-    match kind {
-        crate::matching::DescriptorKind::F16 => peak_fma_rate(kernel),
+/// One kernel's peak rates, each probe run once, and which of them bounds the matcher of
+/// each descriptor kind ([`PeakRates::matching`]). Per second, on the calling thread.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PeakRates {
+    /// Integer multiply-adds: [`peak_madd_rate`].
+    pub madd: f64,
+    /// f32 FMAs: [`peak_fma_rate`].
+    pub fma: f64,
+    /// Multiply-adds of the instruction that multiplies I4 and I2 codes as codes, where the
+    /// kernel does ([`DescriptorKind::matched_as_codes`]): `vpmaddubsw ymm` + `vpaddw ymm`
+    /// (32 per pair) on AVX2. `None` where the codes are spread to int8 and `madd` bounds them.
+    pub codes: Option<f64>,
+}
+
+impl PeakRates {
+    /// Runs the probes of `kernel` (resolved first): about 0.1 s each, two or three.
+    pub fn measure(kernel: Kernel) -> Self {
+        let kernel = kernel.resolve();
+        Self {
+            madd: peak_madd_rate(kernel),
+            fma: peak_fma_rate(kernel),
+            codes: DescriptorKind::I4.matched_as_codes(kernel).then(|| peak_code_madd_rate(kernel)),
+        }
+    }
+
+    /// The rate of the instruction that matches descriptors of `kind`: `fma` for F16 (widened
+    /// to f32), `codes` for I4 and I2 where the kernel multiplies codes, `madd` otherwise.
+    pub fn matching(&self, kind: DescriptorKind) -> f64 {
+        match (kind, self.codes) {
+            (DescriptorKind::F16, _) => self.fma,
+            (kind, Some(codes)) if kind.is_packed() => codes,
+            _ => self.madd,
+        }
+    }
+}
+
+/// [`PeakRates::codes`]: `vpmaddubsw ymm` + `vpaddw ymm` on AVX2; [`peak_madd_rate`] on every
+/// kernel that spreads codes to int8.
+fn peak_code_madd_rate(kernel: Kernel) -> f64 {
+    match kernel {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the kernel is supported (resolved above).
-        _ if kind.is_packed() && kernel == Kernel::Avx2 => measure_rate(|n| unsafe { x86::peak_vpmaddubsw(n) }),
+        // SAFETY: AVX2 is supported (the kernel was resolved by `PeakRates::measure`).
+        Kernel::Avx2 => measure_rate(|n| unsafe { x86::peak_vpmaddubsw(n) }),
         _ => peak_madd_rate(kernel),
     }
 }
@@ -399,19 +432,14 @@ mod aarch64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::matching::DescriptorKind;
 
     /// Every probe this CPU can run (each kernel's own, and each descriptor kind's matching
     /// instruction) completes and gives a positive, finite rate.
     #[test]
     fn every_probe_runs_and_gives_a_rate() {
         for kernel in Kernel::available() {
-            let rates = [
-                peak_madd_rate(kernel),
-                peak_fma_rate(kernel),
-                peak_matching_rate(kernel, DescriptorKind::U8),
-                peak_matching_rate(kernel, DescriptorKind::I2),
-            ];
+            let peaks = PeakRates::measure(kernel);
+            let rates = [peaks.madd, peaks.fma, peaks.matching(DescriptorKind::U8), peaks.matching(DescriptorKind::I2)];
             assert!(rates.iter().all(|r| r.is_finite() && *r > 0.0), "{kernel:?}: {rates:?}");
         }
     }

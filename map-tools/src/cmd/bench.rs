@@ -22,7 +22,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use semloc::map::Map;
-use semloc::matching::{DescriptorKind, Kernel, peak_fma_rate, peak_madd_rate, peak_matching_rate};
+use semloc::matching::{DescriptorKind, Kernel, PeakRates, peak_madd_rate};
 use semloc::pipeline::{Localizer, LocalizerConfig};
 use serde_json::{Value, json};
 
@@ -224,13 +224,13 @@ pub fn run(args: Args) -> Result<ExitCode> {
 
     // Machine limits, measured in this run (after the memory reading: their buffers would count).
     let kernel = kernel.context("no localizer was built")?;
-    let madd_peak = peak_madd_rate(kernel);
+    let peaks = PeakRates::measure(kernel);
+    let (madd_peak, fma_peak) = (peaks.madd, peaks.fma);
     // AMX's peak is a matrix unit's; VNNI's, the vector units' the rest of the work shares.
     let vnni_peak = (kernel == Kernel::Amx).then(|| peak_madd_rate(Kernel::Avx512Vnni));
-    let fma_peak = peak_fma_rate(kernel);
     let bandwidth = read_bandwidth(256 << 20);
     // The instruction this map's descriptors are matched with (AVX2: `vpmaddubsw` for I4, I2).
-    let matching_peak = peak_matching_rate(kernel, map.descriptor_kind());
+    let matching_peak = peaks.matching(map.descriptor_kind());
     for (_, v) in per_thread.iter_mut() {
         let m = v["matching_madd_per_s_per_core"].as_f64().unwrap_or(0.0);
         let r = v["retrieval_fma_per_s"].as_f64().unwrap_or(0.0);
