@@ -507,26 +507,44 @@ pub(crate) fn dot_rows(
     dim: usize,
     out: &mut [f32],
 ) {
+    dot_rows_many(kernel, [query], rows, dim, [out]);
+}
+
+/// [`dot_rows`] of `Q` queries at once, `out[q][j]` the dot product of `queries[q]` with row
+/// `j`: the same bits as `Q` calls, with each row loaded once for all the queries and `Q`
+/// independent accumulations in flight (one query's chain of fused multiply-adds is
+/// latency-bound). Every `out[q]` has the same length.
+pub(crate) fn dot_rows_many<const Q: usize>(
+    kernel: Kernel,
+    queries: [&[f32]; Q],
+    rows: &[zerocopy::little_endian::F32],
+    dim: usize,
+    out: [&mut [f32]; Q],
+) {
     assert!(kernel.is_supported(), "kernel {kernel:?} not supported by this CPU");
-    assert!(query.len() >= dim);
-    assert!(rows.len() >= out.len() * dim);
+    let count = out.first().map_or(0, |o| o.len());
+    assert!(queries.iter().all(|q| q.len() >= dim));
+    assert!(out.iter().all(|o| o.len() == count));
+    assert!(rows.len() >= count * dim);
     match kernel {
         Kernel::Scalar => {
-            for (score, row) in out.iter_mut().zip(rows.chunks_exact(dim.max(1))) {
-                *score = dot_scalar(&query[..dim], row);
+            for (query, out) in queries.iter().zip(out) {
+                for (score, row) in out.iter_mut().zip(rows.chunks_exact(dim.max(1))) {
+                    *score = dot_scalar(&query[..dim], row);
+                }
             }
         }
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX-512 F present (asserted above); lengths asserted above; x86-64 is
         // little-endian so the `F32` bytes are native f32.
-        Kernel::Avx512Vnni | Kernel::Amx => unsafe { x86::avx512_dot_rows(query, rows, dim, out) },
+        Kernel::Avx512Vnni | Kernel::Amx => unsafe { x86::avx512_dot_rows(queries, rows, dim, out) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: AVX2 + FMA present (asserted above); lengths as above.
-        Kernel::Avx2 => unsafe { x86::avx2_dot_rows(query, rows, dim, out) },
+        Kernel::Avx2 => unsafe { x86::avx2_dot_rows(queries, rows, dim, out) },
         #[cfg(all(target_arch = "aarch64", target_endian = "little"))]
         // SAFETY: NEON present (asserted above); lengths as above; this aarch64 build is
         // little-endian, so the `F32` bytes are native f32.
-        Kernel::Neon | Kernel::NeonDotprod => unsafe { aarch64::neon_dot_rows(query, rows, dim, out) },
+        Kernel::Neon | Kernel::NeonDotprod => unsafe { aarch64::neon_dot_rows(queries, rows, dim, out) },
         _ => unreachable!("kernel {kernel:?} is not built for this architecture"),
     }
 }
@@ -1186,43 +1204,50 @@ mod x86 {
     // ---------------------------------------------------------------- retrieval dot products
 
     /// # Safety
-    /// AVX-512 F present; `query.len() >= dim`, `rows.len() >= out.len() * dim`.
+    /// AVX-512 F present; every query at least `dim` long, every `out[q]` of one length
+    /// `n`, `rows.len() >= n * dim`.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn avx512_dot_rows(
-        query: &[f32],
+    pub(super) unsafe fn avx512_dot_rows<const Q: usize>(
+        queries: [&[f32]; Q],
         rows: &[zerocopy::little_endian::F32],
         dim: usize,
-        out: &mut [f32],
+        mut out: [&mut [f32]; Q],
     ) {
         let full = dim / DOT_LANES;
         let tail = dim % DOT_LANES;
         let tail_mask: __mmask16 = ((1u32 << tail) - 1) as __mmask16;
-        let q = query.as_ptr();
-        for (i, score) in out.iter_mut().enumerate() {
+        let q = queries.map(<[f32]>::as_ptr);
+        for i in 0..out.first().map_or(0, |o| o.len()) {
             // `F32` is a transparent 4-byte little-endian float: on x86-64 its bytes are
             // the native f32.
             let r = rows[i * dim..].as_ptr().cast::<f32>();
-            let mut acc = _mm512_setzero_ps();
+            let mut acc = [_mm512_setzero_ps(); Q];
             for c in 0..full {
                 // SAFETY: `c * 16 + 16 <= dim`: inside row `i`.
                 let a = unsafe { _mm512_loadu_ps(r.wrapping_add(c * 16)) };
-                // SAFETY: `c * 16 + 16 <= dim`: inside the query.
-                let b = unsafe { _mm512_loadu_ps(q.wrapping_add(c * 16)) };
-                acc = _mm512_fmadd_ps(a, b, acc);
+                for (acc, q) in acc.iter_mut().zip(q) {
+                    // SAFETY: `c * 16 + 16 <= dim`: inside the query.
+                    let b = unsafe { _mm512_loadu_ps(q.wrapping_add(c * 16)) };
+                    *acc = _mm512_fmadd_ps(a, b, *acc);
+                }
             }
             if tail != 0 {
                 // SAFETY: masked-off lanes are not read (no fault); the unmasked ones are
                 // `full * 16 + l < dim`, inside row `i`.
                 let a = unsafe { _mm512_maskz_loadu_ps(tail_mask, r.wrapping_add(full * 16)) };
-                // SAFETY: as above, inside the query.
-                let b = unsafe { _mm512_maskz_loadu_ps(tail_mask, q.wrapping_add(full * 16)) };
-                acc = _mm512_fmadd_ps(a, b, acc);
+                for (acc, q) in acc.iter_mut().zip(q) {
+                    // SAFETY: as above, inside the query.
+                    let b = unsafe { _mm512_maskz_loadu_ps(tail_mask, q.wrapping_add(full * 16)) };
+                    *acc = _mm512_fmadd_ps(a, b, *acc);
+                }
             }
-            let half = _mm256_add_ps(
-                _mm512_castps512_ps256(acc),
-                _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(acc))),
-            );
-            *score = reduce8(half);
+            for (acc, out) in acc.iter().zip(out.iter_mut()) {
+                let half = _mm256_add_ps(
+                    _mm512_castps512_ps256(*acc),
+                    _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(*acc))),
+                );
+                out[i] = reduce8(half);
+            }
         }
     }
 
@@ -1237,55 +1262,58 @@ mod x86 {
     }
 
     /// # Safety
-    /// AVX2 + FMA present; `query.len() >= dim`, `rows.len() >= out.len() * dim`.
+    /// AVX2 + FMA present; every query at least `dim` long, every `out[q]` of one length
+    /// `n`, `rows.len() >= n * dim`.
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn avx2_dot_rows(
-        query: &[f32],
+    pub(super) unsafe fn avx2_dot_rows<const Q: usize>(
+        queries: [&[f32]; Q],
         rows: &[zerocopy::little_endian::F32],
         dim: usize,
-        out: &mut [f32],
+        out: [&mut [f32]; Q],
     ) {
         let full = dim / DOT_LANES;
         let tail = dim % DOT_LANES;
         let mask_lo = tail_mask256(tail.min(8));
         let mask_hi = tail_mask256(tail.saturating_sub(8));
-        let q = query.as_ptr();
-        for (i, score) in out.iter_mut().enumerate() {
+        let q = queries.map(<[f32]>::as_ptr);
+        for i in 0..out.first().map_or(0, |o| o.len()) {
             let r = rows[i * dim..].as_ptr().cast::<f32>();
-            let mut lo = _mm256_setzero_ps();
-            let mut hi = _mm256_setzero_ps();
+            let mut lo = [_mm256_setzero_ps(); Q];
+            let mut hi = [_mm256_setzero_ps(); Q];
             for c in 0..full {
                 // SAFETY: `c * 16 + 16 <= dim`: inside row `i`.
                 let r_lo = unsafe { _mm256_loadu_ps(r.wrapping_add(c * 16)) };
-                // SAFETY: as above, inside the query.
-                let q_lo = unsafe { _mm256_loadu_ps(q.wrapping_add(c * 16)) };
                 // SAFETY: as above, the upper 8 of the 16.
                 let r_hi = unsafe { _mm256_loadu_ps(r.wrapping_add(c * 16 + 8)) };
-                // SAFETY: as above.
-                let q_hi = unsafe { _mm256_loadu_ps(q.wrapping_add(c * 16 + 8)) };
-                lo = _mm256_fmadd_ps(r_lo, q_lo, lo);
-                hi = _mm256_fmadd_ps(r_hi, q_hi, hi);
+                for k in 0..Q {
+                    // SAFETY: as above, inside query `k`.
+                    let q_lo = unsafe { _mm256_loadu_ps(q[k].wrapping_add(c * 16)) };
+                    // SAFETY: as above.
+                    let q_hi = unsafe { _mm256_loadu_ps(q[k].wrapping_add(c * 16 + 8)) };
+                    lo[k] = _mm256_fmadd_ps(r_lo, q_lo, lo[k]);
+                    hi[k] = _mm256_fmadd_ps(r_hi, q_hi, hi[k]);
+                }
             }
             if tail != 0 {
                 let base = full * 16;
                 // SAFETY: masked loads read only lanes `< tail`, i.e. indices `< dim`;
                 // masked-off lanes do not fault. Row `i`:
                 let r_lo = unsafe { _mm256_maskload_ps(r.wrapping_add(base), mask_lo) };
-                // SAFETY: as above, the query.
-                let q_lo = unsafe { _mm256_maskload_ps(q.wrapping_add(base), mask_lo) };
-                lo = _mm256_fmadd_ps(r_lo, q_lo, lo);
-                if tail > 8 {
-                    // SAFETY: as above, lanes `8..tail` of row `i`.
-                    let r_hi = unsafe { _mm256_maskload_ps(r.wrapping_add(base + 8), mask_hi) };
-                    // SAFETY: as above, of the query.
-                    let q_hi = unsafe { _mm256_maskload_ps(q.wrapping_add(base + 8), mask_hi) };
-                    hi = _mm256_fmadd_ps(r_hi, q_hi, hi);
-                } else {
-                    // The canonical order still does `fma(0, 0, acc)` in lanes 8..16.
-                    hi = _mm256_fmadd_ps(_mm256_setzero_ps(), _mm256_setzero_ps(), hi);
+                // SAFETY: as above, lanes `8..tail` of row `i` (none when `tail <= 8`).
+                let r_hi = unsafe { _mm256_maskload_ps(r.wrapping_add(base + 8), mask_hi) };
+                for k in 0..Q {
+                    // SAFETY: as above, query `k`.
+                    let q_lo = unsafe { _mm256_maskload_ps(q[k].wrapping_add(base), mask_lo) };
+                    // SAFETY: as above.
+                    let q_hi = unsafe { _mm256_maskload_ps(q[k].wrapping_add(base + 8), mask_hi) };
+                    // Masked-off lanes load 0: the canonical `fma(0, 0, acc)` past `dim`.
+                    lo[k] = _mm256_fmadd_ps(r_lo, q_lo, lo[k]);
+                    hi[k] = _mm256_fmadd_ps(r_hi, q_hi, hi[k]);
                 }
             }
-            *score = reduce8(_mm256_add_ps(lo, hi));
+            for k in 0..Q {
+                out[k][i] = reduce8(_mm256_add_ps(lo[k], hi[k]));
+            }
         }
     }
 
@@ -1300,6 +1328,33 @@ mod x86 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Several queries at once give, on every kernel, the bits of the scalar reference one
+    /// query at a time: tails of every length, rows shorter than one vector.
+    #[test]
+    fn dot_rows_of_several_queries_equal_scalar_on_every_kernel() {
+        let mut rng = crate::rng::SplitMix64::new(11);
+        let mut value = || (rng.next_f64() as f32 - 0.5) * 3.0;
+        for dim in [1usize, 3, 8, 9, 15, 16, 17, 24, 31, 33, 64, 127, 128, 130] {
+            let rows: Vec<zerocopy::little_endian::F32> =
+                (0..7 * dim).map(|_| zerocopy::little_endian::F32::new(value())).collect();
+            let queries: Vec<Vec<f32>> = (0..4).map(|_| (0..dim).map(|_| value()).collect()).collect();
+            let expected: Vec<Vec<u32>> =
+                queries.iter().map(|q| rows.chunks_exact(dim).map(|r| dot_scalar(q, r).to_bits()).collect()).collect();
+            for kernel in Kernel::available() {
+                let mut out = [[0.0f32; 7]; 4];
+                let [a, b, c, d] = &mut out;
+                let [qa, qb, qc, qd] = [&queries[0], &queries[1], &queries[2], &queries[3]];
+                dot_rows_many(kernel, [qa, qb, qc, qd], &rows, dim, [a, b, c, d]);
+                let got: Vec<Vec<u32>> = out.iter().map(|o| o.iter().map(|v| v.to_bits()).collect()).collect();
+                assert_eq!(got, expected, "{kernel:?}, dim {dim}, four queries");
+                let mut one = [0.0f32; 7];
+                dot_rows(kernel, &queries[2], &rows, dim, &mut one);
+                let got: Vec<u32> = one.iter().map(|v| v.to_bits()).collect();
+                assert_eq!(got, expected[2], "{kernel:?}, dim {dim}, one query");
+            }
+        }
+    }
 
     #[test]
     fn row_corrections_equal_scalar_on_every_kernel() {

@@ -510,29 +510,38 @@ fn load_f32x4(values: &[f32], at: usize) -> float32x4_t {
 }
 
 /// # Safety
-/// NEON present; `query.len() >= dim`, `rows.len() >= out.len() * dim`; little-endian (the
-/// `F32` bytes are the native f32).
+/// NEON present; every query at least `dim` long, every `out[q]` of one length `n`,
+/// `rows.len() >= n * dim`; little-endian (the `F32` bytes are the native f32).
 #[target_feature(enable = "neon")]
-pub(super) unsafe fn neon_dot_rows(query: &[f32], rows: &[zerocopy::little_endian::F32], dim: usize, out: &mut [f32]) {
+pub(super) unsafe fn neon_dot_rows<const Q: usize>(
+    queries: [&[f32]; Q],
+    rows: &[zerocopy::little_endian::F32],
+    dim: usize,
+    mut out: [&mut [f32]; Q],
+) {
     let full = dim / DOT_LANES;
     let tail = dim - full * DOT_LANES;
     // Missing tail elements count as `fma(0, 0, acc)` in the canonical order.
-    let mut query_tail = [0.0f32; DOT_LANES];
-    query_tail[..tail].copy_from_slice(&query[full * DOT_LANES..dim]);
-    let q = query.as_ptr();
-    for (i, score) in out.iter_mut().enumerate() {
+    let mut query_tails = [[0.0f32; DOT_LANES]; Q];
+    for (query_tail, query) in query_tails.iter_mut().zip(queries) {
+        query_tail[..tail].copy_from_slice(&query[full * DOT_LANES..dim]);
+    }
+    let q = queries.map(<[f32]>::as_ptr);
+    for i in 0..out.first().map_or(0, |o| o.len()) {
         let row = &rows[i * dim..(i + 1) * dim];
         // `F32` is a transparent 4-byte little-endian float with alignment 1: read as bytes.
         let r = row.as_ptr().cast::<u8>();
-        let mut acc = [vdupq_n_f32(0.0); 4];
+        let mut acc = [[vdupq_n_f32(0.0); 4]; Q];
         for c in 0..full {
-            for (v, lanes) in acc.iter_mut().enumerate() {
+            for v in 0..4 {
                 let at = c * DOT_LANES + v * 4;
                 // SAFETY: `at + 4 <= full * 16 <= dim`: 16 bytes inside row `i`.
                 let a = vreinterpretq_f32_u8(unsafe { vld1q_u8(r.wrapping_add(at * 4)) });
-                // SAFETY: as above, inside the query.
-                let b = unsafe { vld1q_f32(q.wrapping_add(at)) };
-                *lanes = vfmaq_f32(*lanes, a, b);
+                for (lanes, q) in acc.iter_mut().zip(q) {
+                    // SAFETY: as above, inside the query.
+                    let b = unsafe { vld1q_f32(q.wrapping_add(at)) };
+                    lanes[v] = vfmaq_f32(lanes[v], a, b);
+                }
             }
         }
         if tail != 0 {
@@ -540,14 +549,18 @@ pub(super) unsafe fn neon_dot_rows(query: &[f32], rows: &[zerocopy::little_endia
             for (t, x) in row_tail.iter_mut().zip(&row[full * DOT_LANES..]) {
                 *t = x.get();
             }
-            for (v, lanes) in acc.iter_mut().enumerate() {
-                *lanes = vfmaq_f32(*lanes, load_f32x4(&row_tail, v * 4), load_f32x4(&query_tail, v * 4));
+            for (lanes, query_tail) in acc.iter_mut().zip(&query_tails) {
+                for (v, lanes) in lanes.iter_mut().enumerate() {
+                    *lanes = vfmaq_f32(*lanes, load_f32x4(&row_tail, v * 4), load_f32x4(query_tail, v * 4));
+                }
             }
         }
-        // Lanes `l + (l + 8)`, `l + (l + 4)`, `l + (l + 2)`, `0 + 1`.
-        let eight = [vaddq_f32(acc[0], acc[2]), vaddq_f32(acc[1], acc[3])];
-        let four = vaddq_f32(eight[0], eight[1]);
-        let two = vadd_f32(vget_low_f32(four), vget_high_f32(four));
-        *score = vget_lane_f32::<0>(two) + vget_lane_f32::<1>(two);
+        for (acc, out) in acc.iter().zip(out.iter_mut()) {
+            // Lanes `l + (l + 8)`, `l + (l + 4)`, `l + (l + 2)`, `0 + 1`.
+            let eight = [vaddq_f32(acc[0], acc[2]), vaddq_f32(acc[1], acc[3])];
+            let four = vaddq_f32(eight[0], eight[1]);
+            let two = vadd_f32(vget_low_f32(four), vget_high_f32(four));
+            out[i] = vget_lane_f32::<0>(two) + vget_lane_f32::<1>(two);
+        }
     }
 }
