@@ -41,8 +41,11 @@ impl<'a> LabelView<'a> {
     /// (COLMAP convention), 255 outside.
     #[inline]
     pub fn sample(&self, x: f64, y: f64, image_width: u32, image_height: u32) -> u8 {
-        let lx = (x * self.width as f64 / image_width as f64).floor();
-        let ly = (y * self.height as f64 / image_height as f64).floor();
+        // The pixel is the floor of these; for values in `[0, size)` (the only ones kept; NaN
+        // fails the test) the floor is the truncation of `as`, which, unlike `f64::floor`,
+        // needs no libm call on x86-64 without SSE4.1.
+        let lx = x * self.width as f64 / image_width as f64;
+        let ly = y * self.height as f64 / image_height as f64;
         if !(lx >= 0.0 && ly >= 0.0 && lx < self.width as f64 && ly < self.height as f64) {
             return IGNORE_LABEL;
         }
