@@ -1,7 +1,7 @@
 //! `Localizer::localize` allocates nothing, with 1 and with 2 worker threads, with and
-//! without priors (gated and falling back), and neither does the tracker per frame: a
-//! counting global allocator (stats_alloc, which counts on every thread) watches whole
-//! batches. A binary of its own without the libtest harness (see
+//! without priors (gated and falling back), on a compressed map too, and neither does the
+//! tracker per frame: a counting global allocator (stats_alloc, which counts on every
+//! thread) watches whole batches. A binary of its own without the libtest harness (see
 //! `support/alloc_harness.rs`), so nothing else allocates meanwhile.
 
 mod common;
@@ -45,9 +45,15 @@ fn localize_does_not_allocate() {
             // The opt-in second look at a rejected pose allocates nothing either (it takes
             // plain mode's night poses on tiny back to the right copy).
             config.second_mode_retry = threads == 2;
-            localizers.push((threads, mode, Localizer::new(&map, config).unwrap()));
+            localizers.push(("tiny", threads, mode, Localizer::new(&map, config).unwrap()));
         }
     }
+    // A compressed map: each query's descriptors are projected into its code, split over the
+    // two workers, and matched as I4 codes.
+    let compressed = tiny.compressed_map();
+    let mut config = LocalizerConfig::default();
+    config.threads = 2;
+    localizers.push(("tiny pca64-int4", 2, Mode::Semantic, Localizer::new(&compressed, config).unwrap()));
     // A prior per query, 10 m off the truth (gated retrieval, the final check), and one
     // 300 m off (the gated run fails and falls back to global retrieval).
     let gt: std::collections::HashMap<String, Pose> =
@@ -57,8 +63,8 @@ fn localize_does_not_allocate() {
         let centre = gt[name].center() + up.any_orthonormal_vector() * offset;
         Some(Prior::position(centre, 8.0, 8.0, up))
     };
-    for (threads, mode, localizer) in &mut localizers {
-        let (threads, mode) = (*threads, *mode);
+    for (name, threads, mode, localizer) in &mut localizers {
+        let (name, threads, mode) = (*name, *threads, *mode);
         let priors: Vec<_> =
             tiny.queries.iter().flat_map(|q| [prior_of(&q.name, 10.0), prior_of(&q.name, 300.0)]).collect();
         // Poses localized, and those of them from the second look.
@@ -87,9 +93,9 @@ fn localize_does_not_allocate() {
             }
         }
         let stats = region.change();
-        assert_eq!(stats.allocations, 0, "{threads} threads, {mode:?}: {stats:?}");
-        assert_eq!(stats.reallocations, 0, "{threads} threads, {mode:?}: {stats:?}");
-        assert!(localized > 0, "{mode:?} localized nothing");
+        assert_eq!(stats.allocations, 0, "{name}, {threads} threads, {mode:?}: {stats:?}");
+        assert_eq!(stats.reallocations, 0, "{name}, {threads} threads, {mode:?}: {stats:?}");
+        assert!(localized > 0, "{name}, {mode:?} localized nothing");
         if threads == 2 && mode == Mode::Plain {
             assert!(second_looks > 0, "the measured rounds never took the second look");
         }

@@ -6,8 +6,9 @@ use std::process::Command;
 
 use serde_json::Value;
 
-const STAGES: [&str; 11] = [
+const STAGES: [&str; 12] = [
     "retrieval",
+    "projection",
     "matching",
     "temporary_pose",
     "semantic",

@@ -250,6 +250,7 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Localizer<D, M> {
         judge_prior(&mut global, prior, &options, true);
         global.timings.retrieval_us += gated.timings.retrieval_us;
         global.timings.candidates_wall_us += gated.timings.candidates_wall_us;
+        global.timings.projection_us += gated.timings.projection_us;
         Ok(global)
     }
 
@@ -279,7 +280,7 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Localizer<D, M> {
         }
 
         let t = Instant::now();
-        self.prepare_query(query, features)?;
+        out.timings.projection_us = self.prepare_query(query, features)?;
         let count = self.candidates.len();
         self.per_candidate.plan(&self.map, &self.config, &self.candidates, features);
         let inputs = CandidateInputs {
@@ -358,8 +359,9 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Localizer<D, M> {
     }
 
     /// The query's first `features` descriptors in the kernel's layout, and its keypoints
-    /// on the normalised image plane (NaN where the camera cannot unproject them).
-    fn prepare_query(&mut self, query: &Query<'_>, features: usize) -> Result<(), QueryError> {
+    /// on the normalised image plane (NaN where the camera cannot unproject them). Returns
+    /// the microseconds the projection into a compressed map's code took (0 without one).
+    fn prepare_query(&mut self, query: &Query<'_>, features: usize) -> Result<u64, QueryError> {
         let bytes = features * self.row_bytes;
         let refused = || QueryError::DescriptorBytes {
             got: query.descriptors.len(),
@@ -367,9 +369,15 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Localizer<D, M> {
             features,
             row_bytes: self.row_bytes,
         };
-        let stored = match self.projector.as_mut() {
-            Some(projector) => projector.project(&query.descriptors[..bytes], features).map_err(|_| refused())?,
-            None => &query.descriptors[..bytes],
+        let t = Instant::now();
+        let (stored, projection_us) = match self.projector.as_mut() {
+            Some(projector) => {
+                let codes = projector
+                    .project_on(&query.descriptors[..bytes], features, self.pool.as_mut())
+                    .map_err(|_| refused())?;
+                (codes, micros(t))
+            }
+            None => (&query.descriptors[..bytes], 0),
         };
         self.prepared.set(stored, features).map_err(|_| refused())?;
         for (dst, kp) in self.normalized.iter_mut().zip(&query.keypoints[..features]) {
@@ -379,7 +387,7 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Localizer<D, M> {
                 .filter(|b| b.z > 1e-9)
                 .map_or(DVec2::NAN, |b| DVec2::new(b.x / b.z, b.y / b.z));
         }
-        Ok(())
+        Ok(projection_us)
     }
 
     /// Checks the query; returns the number of features used (capacity-truncated).

@@ -19,13 +19,16 @@ pub const MAX_REPORTED_CANDIDATES: usize = 128;
 pub struct StageTimings {
     /// Global-descriptor retrieval (PCA projection and top-k).
     pub retrieval_us: u64,
+    /// A compressed map's projection of the query's local descriptors into its code (0 for
+    /// a map that stores descriptors as they are); wall time, part of `candidates_wall_us`.
+    pub projection_us: u64,
     /// Descriptor matching and lifting to 2D-3D, summed over candidates.
     pub matching_us: u64,
     /// Temporary pose RANSAC, summed over candidates.
     pub temporary_pose_us: u64,
     /// Semantic scoring, summed over candidates.
     pub semantic_us: u64,
-    /// Wall time of the per-candidate phase.
+    /// Wall time of the per-candidate phase (the query's preparation, then every candidate).
     pub candidates_wall_us: u64,
     /// Pooling and weighting of the matches.
     pub pooling_us: u64,

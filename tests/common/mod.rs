@@ -59,6 +59,23 @@ impl Tiny {
     pub fn map(&self) -> Map<MappedFile> {
         Map::open(&self.map_path).expect("open tiny map")
     }
+
+    /// Opens the tiny world packed with `pack --descriptors pca64-int4`, packed beside the
+    /// map on first use. [`Tiny::queries`] fit it as they are: a compressed map takes the
+    /// queries in their source encoding and projects them itself.
+    pub fn compressed_map(&self) -> Map<MappedFile> {
+        static PACKED: OnceLock<PathBuf> = OnceLock::new();
+        let path = PACKED.get_or_init(|| {
+            let path = self.map_path.with_file_name("tiny-pca64-int4.semloc");
+            if !path.exists() {
+                let mut args = map_tools::cmd::pack::Args::for_dataset(&self.data, &path);
+                args.descriptors = map_tools::pack::DescriptorEncoding::Pca64Int4;
+                map_tools::cmd::pack::run(args).expect("pack tiny with pca64-int4");
+            }
+            path
+        });
+        Map::open(path).expect("open the compressed tiny map")
+    }
 }
 
 /// The localizer's view of a loaded query.

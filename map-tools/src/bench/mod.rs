@@ -31,11 +31,14 @@ use crate::pack::{PackOptions, PackSources, compile, write::write_packed};
 ///   localizer's [`StageTimings`] measures them.
 /// - `matching`, `temporary_pose`, `semantic`: SUMMED over the candidates (CPU time across
 ///   the worker threads, so with 2 threads they may exceed the wall time they took).
+/// - `projection`: wall time of a compressed map's projection of the query's descriptors into
+///   its code (0 for other maps), on both workers; part of `candidates_wall`.
 /// - `candidates_wall`: wall time of the parallel per-candidate phase (query preparation,
 ///   then matching, temporary pose and semantic score of every candidate).
 /// - `end_to_end`: wall time around the `localize` call, measured by the bench.
-pub const STAGES: [&str; 11] = [
+pub const STAGES: [&str; 12] = [
     "retrieval",
+    "projection",
     "matching",
     "temporary_pose",
     "semantic",
@@ -52,6 +55,7 @@ pub const STAGES: [&str; 11] = [
 pub fn stage_values(t: &StageTimings, end_to_end_us: u64) -> [u64; STAGES.len()] {
     [
         t.retrieval_us,
+        t.projection_us,
         t.matching_us,
         t.temporary_pose_us,
         t.semantic_us,

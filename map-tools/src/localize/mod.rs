@@ -292,6 +292,7 @@ pub fn stats_json<D: AsRef<[u8]>>(
                 "pose": loc.pose.map(|p| p.to_wxyz_t().to_vec()),
                 "micros": {
                     "retrieval": t.retrieval_us,
+                    "projection": t.projection_us,
                     "matching": t.matching_us,
                     "temporary_pose": t.temporary_pose_us,
                     "semantic": t.semantic_us,
