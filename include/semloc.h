@@ -96,7 +96,7 @@
 // function's signature or a value's meaning changes; a program must run against the
 // library it was compiled for: check `semloc_abi_version() == SEMLOC_ABI_VERSION` at
 // start-up (`semloc_abi_compatible()` does).
-#define SEMLOC_ABI_VERSION 2
+#define SEMLOC_ABI_VERSION 3
 
 // What a call did. The values are stable: new statuses get new values, none is reused.
 enum semloc_status
@@ -258,6 +258,11 @@ typedef struct semloc_config {
     // 1: when the gated run finds no pose agreeing with the prior, run again with global
     // retrieval (the prior may be an outlier). Default 1.
     uint8_t prior_fallback;
+    // 1: when a pose is rejected, refine its second mode (the strongest distinct
+    // hypothesis) on the pooled matches, judge it the same way and report it if it is
+    // accepted (`from_second_mode` in the result). Default 0: on the held-out worlds it
+    // raised the share of wrong night poses above 1 % (docs/accuracy.md).
+    uint8_t second_mode_retry;
 } semloc_config;
 
 // What is known of the camera's pose before the frame is looked at (a GNSS fix, the last
@@ -403,6 +408,10 @@ typedef struct semloc_prior_outcome {
 typedef struct semloc_timings {
     // Global-descriptor retrieval.
     uint64_t retrieval_us;
+    // A compressed map's projection of the query's descriptors into its code, on the
+    // workers (wall time, part of `candidates_wall_us`); 0 for a map that stores
+    // descriptors as they are.
+    uint64_t projection_us;
     // Descriptor matching, summed over candidates.
     uint64_t matching_us;
     // Temporary-pose RANSAC, summed over candidates.
@@ -449,6 +458,9 @@ typedef struct semloc_result {
     struct semloc_pose estimate;
     // Calibrated probability that `estimate` is right (within 5 m and 10 deg), 0..1.
     double confidence;
+    // `estimate` is the final RANSAC's second mode: the first pose was rejected, and its
+    // second mode, refined and judged the same way, was reported (`second_mode_retry`).
+    bool from_second_mode;
     // Whether `covariance` is set.
     bool has_covariance;
     // Covariance of `estimate`, 6 x 6 row-major, world frame: the orientation error as a

@@ -88,6 +88,11 @@ pub struct semloc_config {
     /// 1: when the gated run finds no pose agreeing with the prior, run again with global
     /// retrieval (the prior may be an outlier). Default 1.
     pub prior_fallback: u8,
+    /// 1: when a pose is rejected, refine its second mode (the strongest distinct
+    /// hypothesis) on the pooled matches, judge it the same way and report it if it is
+    /// accepted (`from_second_mode` in the result). Default 0: on the held-out worlds it
+    /// raised the share of wrong night poses above 1 % (docs/accuracy.md).
+    pub second_mode_retry: u8,
 }
 
 impl Default for semloc_config {
@@ -115,6 +120,7 @@ impl Default for semloc_config {
             prior_override_confidence: d.prior.override_confidence,
             prior_min_confidence: d.prior.min_confidence,
             prior_fallback: u8::from(d.prior.fallback),
+            second_mode_retry: u8::from(d.second_mode_retry),
         }
     }
 }
@@ -162,6 +168,9 @@ impl semloc_config {
         if self.prior_fallback > 1 {
             return Err(Invalid::Flag("config->prior_fallback").into());
         }
+        if self.second_mode_retry > 1 {
+            return Err(Invalid::Flag("config->second_mode_retry").into());
+        }
         let mut c = LocalizerConfig::default();
         c.threads = self.threads as usize;
         c.k = self.k as usize;
@@ -182,6 +191,7 @@ impl semloc_config {
         c.prior.override_confidence = self.prior_override_confidence;
         c.prior.min_confidence = self.prior_min_confidence;
         c.prior.fallback = self.prior_fallback == 1;
+        c.second_mode_retry = self.second_mode_retry == 1;
         Ok((c, self.max_label_pixels as usize))
     }
 }

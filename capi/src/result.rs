@@ -95,6 +95,10 @@ pub struct semloc_candidate {
 pub struct semloc_timings {
     /// Global-descriptor retrieval.
     pub retrieval_us: u64,
+    /// A compressed map's projection of the query's descriptors into its code, on the
+    /// workers (wall time, part of `candidates_wall_us`); 0 for a map that stores
+    /// descriptors as they are.
+    pub projection_us: u64,
     /// Descriptor matching, summed over candidates.
     pub matching_us: u64,
     /// Temporary-pose RANSAC, summed over candidates.
@@ -183,6 +187,9 @@ pub struct semloc_result {
     pub estimate: semloc_pose,
     /// Calibrated probability that `estimate` is right (within 5 m and 10 deg), 0..1.
     pub confidence: f64,
+    /// `estimate` is the final RANSAC's second mode: the first pose was rejected, and its
+    /// second mode, refined and judged the same way, was reported (`second_mode_retry`).
+    pub from_second_mode: bool,
     /// Whether `covariance` is set.
     pub has_covariance: bool,
     /// Covariance of `estimate`, 6 x 6 row-major, world frame: the orientation error as a
@@ -220,6 +227,7 @@ impl semloc_result {
             has_estimate: false,
             estimate: semloc_pose::default(),
             confidence: 0.0,
+            from_second_mode: false,
             has_covariance: false,
             covariance: [0.0; 36],
             inliers: 0,
@@ -252,6 +260,7 @@ impl semloc_result {
         (self.has_pose, self.pose) = pose_of(loc.pose.as_ref());
         (self.has_estimate, self.estimate) = pose_of(loc.estimate.as_ref());
         self.confidence = loc.confidence;
+        self.from_second_mode = loc.from_second_mode;
         self.has_covariance = loc.covariance.is_some();
         if let Some(c) = &loc.covariance {
             for (dst, src) in self.covariance.chunks_exact_mut(6).zip(&c.matrix) {
@@ -285,6 +294,7 @@ impl semloc_result {
         let t = &loc.timings;
         self.timings = semloc_timings {
             retrieval_us: t.retrieval_us,
+            projection_us: t.projection_us,
             matching_us: t.matching_us,
             temporary_pose_us: t.temporary_pose_us,
             semantic_us: t.semantic_us,

@@ -6,7 +6,7 @@ use std::ffi::c_char;
 /// function's signature or a value's meaning changes; a program must run against the
 /// library it was compiled for: check `semloc_abi_version() == SEMLOC_ABI_VERSION` at
 /// start-up (`semloc_abi_compatible()` does).
-pub const SEMLOC_ABI_VERSION: u32 = 2;
+pub const SEMLOC_ABI_VERSION: u32 = 3;
 
 /// The library's version (`"0.1.0"`), a static NUL-terminated string. Thread-safe.
 #[unsafe(no_mangle)]

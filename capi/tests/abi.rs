@@ -64,53 +64,80 @@ fn versions_and_status_names() {
 #[test]
 fn results_through_the_abi_equal_the_runtimes() {
     let tiny = tiny();
-    let map = map();
-    let config = default_config();
-    let (runtime_config, _) = config.runtime_config().unwrap();
-    let rust_map = tiny.map_path.clone();
-    let rust_map = std::sync::Arc::new(Map::open(&rust_map).unwrap());
-    let mut rust = Localizer::new(rust_map, runtime_config).unwrap();
-    let mut capi = LocalizerHandle::new(&map, &config).unwrap();
-    let mut candidates = vec![semloc_candidate::default(); 64];
-    let mut localized = 0;
-    for q in &tiny.queries {
-        let expected = rust.localize(&q.as_query()).unwrap();
-        // Packed label rows (read in place) and padded ones (copied into the handle's buffer).
-        for padding in [0, 5] {
-            let cq = CQuery::new(q, padding);
-            let got = capi.localize(&cq.c(), &mut candidates).unwrap();
-            let outcome = match expected.status {
-                Status::Localized => semloc_outcome::SEMLOC_LOCALIZED,
-                Status::Rejected(_) => semloc_outcome::SEMLOC_REJECTED,
-                Status::NotLocalized => semloc_outcome::SEMLOC_NOT_LOCALIZED,
-            };
-            assert_eq!(got.outcome, outcome, "{}", q.name);
-            assert_eq!(got.has_pose, expected.pose.is_some());
-            if let Some(p) = expected.pose {
-                assert_eq!(bits(&got.pose), bits(&(&p).into()), "{}", q.name);
-                assert!(got.pose.quat_wxyz[0] >= 0.0);
-                localized += 1;
+    // The default map and configuration; plain mode with the second look at a rejected pose
+    // (on tiny it takes plain mode's night poses back to the right copy); a compressed map,
+    // whose queries are projected into its code.
+    let default = default_config();
+    let mut second_look = default_config();
+    second_look.mode = SEMLOC_MODE_PLAIN;
+    second_look.second_mode_retry = 1;
+    let cases = [
+        ("default", tiny.map_path.as_path(), default),
+        ("plain with the second look", tiny.map_path.as_path(), second_look),
+        ("pca64-int4", tiny.compressed_map_path(), default),
+    ];
+    for (case, path, config) in cases {
+        let map = MapHandle::open(path, 0).unwrap();
+        let (runtime_config, _) = config.runtime_config().unwrap();
+        let rust_map = std::sync::Arc::new(Map::open(path).unwrap());
+        let compressed = rust_map.descriptor_projection().is_some();
+        let mut rust = Localizer::new(rust_map, runtime_config).unwrap();
+        let mut capi = LocalizerHandle::new(&map, &config).unwrap();
+        let mut candidates = vec![semloc_candidate::default(); 64];
+        let (mut localized, mut from_second_mode, mut projection_us) = (0, 0, 0);
+        for q in &tiny.queries {
+            let expected = rust.localize(&q.as_query()).unwrap();
+            // Packed label rows (read in place) and padded ones (copied into the handle's buffer).
+            for padding in [0, 5] {
+                let cq = CQuery::new(q, padding);
+                let got = capi.localize(&cq.c(), &mut candidates).unwrap();
+                let outcome = match expected.status {
+                    Status::Localized => semloc_outcome::SEMLOC_LOCALIZED,
+                    Status::Rejected(_) => semloc_outcome::SEMLOC_REJECTED,
+                    Status::NotLocalized => semloc_outcome::SEMLOC_NOT_LOCALIZED,
+                };
+                let what = format!("{case}, {}", q.name);
+                assert_eq!(got.outcome, outcome, "{what}");
+                assert_eq!(got.has_pose, expected.pose.is_some());
+                if let Some(p) = expected.pose {
+                    assert_eq!(bits(&got.pose), bits(&(&p).into()), "{what}");
+                    assert!(got.pose.quat_wxyz[0] >= 0.0);
+                    localized += 1;
+                }
+                assert_eq!(got.has_estimate, expected.estimate.is_some());
+                assert_eq!(got.confidence.to_bits(), expected.confidence.to_bits());
+                assert_eq!(got.from_second_mode, expected.from_second_mode, "{what}");
+                from_second_mode += usize::from(got.from_second_mode);
+                assert_eq!(got.inliers, expected.inliers);
+                assert_eq!(got.degraded, expected.degraded);
+                assert_eq!(got.has_covariance, expected.covariance.is_some());
+                if let Some(cov) = expected.covariance {
+                    assert_eq!(got.covariance[6 * 2 + 4], cov.matrix[2][4]);
+                    assert_eq!(got.covariance[35], cov.matrix[5][5]);
+                }
+                assert_eq!(got.total_candidates, expected.candidates.len());
+                assert_eq!(got.num_candidates, expected.candidates.len().min(64));
+                for (c, e) in candidates.iter().zip(&expected.candidates) {
+                    assert_eq!((c.image, c.retrieval_score.to_bits()), (e.image, e.retrieval_score.to_bits()));
+                    assert_eq!((c.semantic_score, c.inliers), (e.semantic_score, e.inliers));
+                }
+                let t = &got.timings;
+                assert!(t.total_us >= t.retrieval_us);
+                // The projection is part of the candidate phase, and only a compressed map has one.
+                assert!(t.projection_us <= t.candidates_wall_us, "{what}");
+                if !compressed {
+                    assert_eq!(t.projection_us, 0, "{what}");
+                }
+                projection_us += t.projection_us;
+                assert!(!got.prior.had_prior);
             }
-            assert_eq!(got.has_estimate, expected.estimate.is_some());
-            assert_eq!(got.confidence.to_bits(), expected.confidence.to_bits());
-            assert_eq!(got.inliers, expected.inliers);
-            assert_eq!(got.degraded, expected.degraded);
-            assert_eq!(got.has_covariance, expected.covariance.is_some());
-            if let Some(cov) = expected.covariance {
-                assert_eq!(got.covariance[6 * 2 + 4], cov.matrix[2][4]);
-                assert_eq!(got.covariance[35], cov.matrix[5][5]);
-            }
-            assert_eq!(got.total_candidates, expected.candidates.len());
-            assert_eq!(got.num_candidates, expected.candidates.len().min(64));
-            for (c, e) in candidates.iter().zip(&expected.candidates) {
-                assert_eq!((c.image, c.retrieval_score.to_bits()), (e.image, e.retrieval_score.to_bits()));
-                assert_eq!((c.semantic_score, c.inliers), (e.semantic_score, e.inliers));
-            }
-            assert!(got.timings.total_us >= got.timings.retrieval_us);
-            assert!(!got.prior.had_prior);
         }
+        assert!(localized > 0, "{case}: the tiny world localizes");
+        // Hundreds of descriptors, each 64 x 128 products: far more than a microsecond a query.
+        assert_eq!(projection_us > 0, compressed, "{case}: {projection_us} us of projection");
+        let second_looks = if config.second_mode_retry == 1 { from_second_mode > 0 } else { from_second_mode == 0 };
+        assert!(second_looks, "{case}: {from_second_mode} poses from the second mode");
     }
-    assert!(localized > 0, "the tiny world localizes");
 }
 
 #[test]
@@ -238,6 +265,11 @@ fn bad_configurations_are_refused() {
     assert_eq!(
         (status, message.as_str()),
         (SEMLOC_INVALID_ARGUMENT, "semloc_localizer_new: `config->prior_fallback` must be 0 or 1")
+    );
+    let (status, message) = with(|c| c.second_mode_retry = 7);
+    assert_eq!(
+        (status, message.as_str()),
+        (SEMLOC_INVALID_ARGUMENT, "semloc_localizer_new: `config->second_mode_retry` must be 0 or 1")
     );
     // Values the runtime checks come back as the runtime prints them.
     assert_eq!(

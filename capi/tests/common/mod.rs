@@ -48,6 +48,21 @@ pub fn tiny() -> &'static Tiny {
     })
 }
 
+impl Tiny {
+    /// The tiny world packed with compressed descriptors (`pack --descriptors pca64-int4`),
+    /// built on first use: the localizer projects each query's descriptors into its code.
+    pub fn compressed_map_path(&self) -> &'static Path {
+        static PACKED: OnceLock<PathBuf> = OnceLock::new();
+        PACKED.get_or_init(|| {
+            let path = self.map_path.with_file_name("tiny-pca64-int4.semloc");
+            let mut args = map_tools::cmd::pack::Args::for_dataset(&self.data, &path);
+            args.descriptors = map_tools::pack::DescriptorEncoding::Pca64Int4;
+            map_tools::cmd::pack::run(args).expect("pack tiny with pca64-int4");
+            path
+        })
+    }
+}
+
 /// A failed call: its status and the thread's last error.
 pub type Failed = (semloc_status, String);
 
