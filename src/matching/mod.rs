@@ -46,7 +46,7 @@
 mod projection;
 mod scalar;
 
-pub use projection::{DescriptorProjector, ProjectionError};
+pub use projection::{DescriptorProjector, ProjectionError, round_to_code};
 
 /// The machine's multiply-add limits that `map-tools bench` measures the matcher against.
 #[cfg(feature = "tools")]

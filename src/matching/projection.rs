@@ -216,8 +216,7 @@ impl Rows<'_> {
         }
     }
 
-    /// A projection as its int8 code (stored as bytes): `(v / scale).round().clamp(-127, 127)`,
-    /// as `pack` computes it, with the same bits.
+    /// A projection as its int8 code (stored as bytes), as `pack` codes the map's.
     fn quantise(&self, projected: &[f32], code: &mut [u8]) {
         for (b, v) in code.iter_mut().zip(projected) {
             *b = round_to_code(v / self.scale) as u8;
@@ -225,12 +224,14 @@ impl Rows<'_> {
     }
 }
 
-/// `x.round().clamp(-127.0, 127.0) as i8` (NaN: 0), without `round`: on x86-64 without
-/// SSE4.1, which portable builds cannot assume, `f32::round` is a libm call, and 128 of them
-/// a descriptor took most of the projection's time. Clamping first changes nothing (the
-/// bounds are integers); then `x - trunc(x)` is exact and decides the half-away-from-zero
-/// rounding.
-fn round_to_code(x: f32) -> i8 {
+/// The int8 code of a value in code units: `x.round().clamp(-127.0, 127.0) as i8` (NaN: 0),
+/// the rounding of every int8 code, the map's (`pack`) and the query's alike.
+///
+/// It avoids `round`: on x86-64 without SSE4.1, which portable builds cannot assume,
+/// `f32::round` is a libm call, and 128 of them a descriptor took most of the query
+/// projection's time. Clamping first changes nothing (the bounds are integers); then
+/// `x - trunc(x)` is exact and decides the half-away-from-zero rounding.
+pub fn round_to_code(x: f32) -> i8 {
     let x = x.clamp(-127.0, 127.0);
     let whole = x as i32; // truncates; NaN gives 0
     let fraction = x - whole as f32;

@@ -208,7 +208,7 @@ pub fn encode_descriptors(data: &DescriptorData, kind: DescriptorKind, scale: f3
         }
         (DescriptorData::F32 { data, .. }, DescriptorKind::I8) => {
             let s = if scale > 0.0 { scale } else { 1.0 };
-            data.iter().map(|v| (v / s).round().clamp(-127.0, 127.0) as i8 as u8).collect()
+            data.iter().map(|v| semloc::matching::round_to_code(v / s) as u8).collect()
         }
         (DescriptorData::U8 { .. }, k) => bail!(
             "the query has uint8 descriptors but the map stores {k:?}: use the same feature extractor for map and queries"

@@ -753,7 +753,7 @@ impl Encoder<'_> {
 
     /// Appends the code of `values` to `out`.
     fn encode(&self, values: &[f32], projected: &mut Vec<f32>, out: &mut Vec<u8>) {
-        let quantise = |v: f32, scale: f32| (v / scale).round().clamp(-127.0, 127.0) as i8 as u8;
+        let quantise = |v: f32, scale: f32| semloc::matching::round_to_code(v / scale) as u8;
         match *self {
             Encoder::Int8 { scale } => out.extend(values.iter().map(|v| quantise(*v, scale))),
             Encoder::Projected { pca, scale, bits } => {
