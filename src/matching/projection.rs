@@ -178,7 +178,7 @@ impl Rows<'_> {
             for (row, centred) in rows.chunks_exact(row_bytes).zip(scratch.centred.chunks_exact_mut(source_dim)) {
                 self.centre(row, centred);
             }
-            let centred = quarters(&scratch.centred, source_dim);
+            let centred = std::array::from_fn(|i| &scratch.centred[i * source_dim..][..source_dim]);
             let projected = quarters_mut(&mut scratch.projected, dim);
             simd::dot_rows_many(self.kernel, centred, self.components, self.source_dim, projected);
             for (code, projected) in codes.chunks_exact_mut(dim).zip(scratch.projected.chunks_exact(dim)) {
@@ -245,15 +245,8 @@ pub fn round_to_code(x: f32) -> i8 {
     rounded as i8
 }
 
-/// The first four rows of `n` values of `v` (which holds at least `4 n`).
-fn quarters(v: &[f32], n: usize) -> [&[f32]; BLOCK] {
-    let (a, rest) = v.split_at(n);
-    let (b, rest) = rest.split_at(n);
-    let (c, rest) = rest.split_at(n);
-    [a, b, c, &rest[..n]]
-}
-
-/// [`quarters`], mutable.
+/// The first four rows of `n` values of `v` (which holds at least `4 n`), each borrowed
+/// mutably (`array::from_fn` cannot hand out disjoint mutable borrows).
 fn quarters_mut(v: &mut [f32], n: usize) -> [&mut [f32]; BLOCK] {
     let (a, rest) = v.split_at_mut(n);
     let (b, rest) = rest.split_at_mut(n);
