@@ -87,14 +87,7 @@ impl Percentiles {
     pub fn of(values: &[u64]) -> Self {
         let mut v = values.to_vec();
         v.sort_unstable();
-        let rank = |p: f64| -> u64 {
-            if v.is_empty() {
-                return 0;
-            }
-            // Nearest rank: the smallest value with at least p of the sample at or below it.
-            let index = ((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
-            v[index]
-        };
+        let rank = |p: f64| nearest_rank(&v, p).unwrap_or(0);
         Self { p50: rank(0.5), p90: rank(0.9), p99: rank(0.99), max: v.last().copied().unwrap_or(0) }
     }
 
@@ -115,6 +108,39 @@ impl Percentiles {
     }
 }
 
+/// Nearest rank on a sorted sample: the smallest value with at least a share `p` of the
+/// sample at or below it; `None` for an empty sample.
+fn nearest_rank<T: Copy>(sorted: &[T], p: f64) -> Option<T> {
+    let index = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len().max(1)) - 1;
+    sorted.get(index).copied()
+}
+
+/// The candidate phase against the machine's limit for its matching work, over one pass:
+/// per query, `limit` is the time its matching multiply-adds take at `peak_per_core`
+/// multiply-adds per second on each of `threads` cores (the phase's other work, temporary
+/// poses and semantic scores, counts as overhead). Reports, as JSON, the limit's
+/// percentiles (microseconds), the phase's p50 over the limit's p50 and its p99 over the
+/// limit's p99 (`p50_ratio`, `p99_ratio`), and the percentiles of each query's own ratio
+/// (`per_query`; queries without matching work are left out).
+pub fn candidates_over_limit(pass: &Pass, peak_per_core: f64, threads: usize) -> Value {
+    let wall = STAGES.iter().position(|s| *s == "candidates_wall").expect("a stage");
+    let rate = peak_per_core * threads.max(1) as f64;
+    let limits: Vec<f64> = pass.matching_madds_per_query.iter().map(|m| m / rate * 1e6).collect();
+    let limit_us = Percentiles::of(&limits.iter().map(|l| l.round() as u64).collect::<Vec<_>>());
+    let phase = Percentiles::of(&pass.stages.iter().map(|v| v[wall]).collect::<Vec<_>>());
+    let mut ratios: Vec<f64> =
+        pass.stages.iter().zip(&limits).filter(|(_, l)| **l > 0.0).map(|(v, l)| v[wall] as f64 / l).collect();
+    ratios.sort_by(f64::total_cmp);
+    let rank = |p: f64| nearest_rank(&ratios, p);
+    let over = |a: u64, b: u64| (b > 0).then(|| a as f64 / b as f64);
+    json!({
+        "limit_us": limit_us.to_json(),
+        "p50_ratio": over(phase.p50, limit_us.p50),
+        "p99_ratio": over(phase.p99, limit_us.p99),
+        "per_query": { "p50": rank(0.5), "p90": rank(0.9), "p99": rank(0.99), "max": ratios.last() },
+    })
+}
+
 /// One pass over a query set.
 #[derive(Clone, Debug, Default)]
 pub struct Pass {
@@ -131,6 +157,8 @@ pub struct Pass {
     /// Descriptor multiply-adds of the matching stage, summed (query features x database
     /// features x dimension per candidate).
     pub matching_madds: f64,
+    /// Per entry of `stages`, the query's matching multiply-adds.
+    pub matching_madds_per_query: Vec<f64>,
     /// Multiply-adds of retrieval (database images x reduced dimension, plus the PCA
     /// projection source dimension x reduced dimension), summed.
     pub retrieval_fmas: f64,
@@ -247,6 +275,7 @@ pub fn run_pass<D: AsRef<[u8]> + Sync>(
                 let dim = f64::from(map.meta().descriptor_dim.get()).max(1.0);
                 pass.max_matching_pairs = pass.max_matching_pairs.max((madds / dim) as u64);
                 pass.matching_madds += madds;
+                pass.matching_madds_per_query.push(madds);
                 pass.retrieval_fmas += fmas;
                 pass.retrieval_bytes += bytes;
             }
@@ -541,6 +570,35 @@ mod tests {
         assert!(passes.iter().all(|p| p.percentiles()[9].max > 10_000));
         let robust = per_query_median(&passes);
         assert_eq!((robust[9].p50, robust[9].p99, robust[9].max), (50, 99, 100));
+    }
+
+    #[test]
+    fn candidate_phase_is_compared_with_the_time_its_matching_needs_at_the_peak() {
+        let wall = STAGES.iter().position(|s| *s == "candidates_wall").unwrap();
+        // Query q: (q + 1) M multiply-adds, a phase of 3 (q + 1) ms; one query without work.
+        let mut stages: Vec<[u64; STAGES.len()]> = (0..100u64)
+            .map(|q| {
+                let mut v = [0; STAGES.len()];
+                v[wall] = 3_000 * (q + 1);
+                v
+            })
+            .collect();
+        stages.push([0; STAGES.len()]);
+        let mut madds: Vec<f64> = (0..100).map(|q| (q + 1) as f64 * 1e6).collect();
+        madds.push(0.0);
+        let pass = Pass { stages, matching_madds_per_query: madds, ..Pass::default() };
+        // 1e9 multiply-adds per second per core on two cores: (q + 1) M take (q + 1) / 2 ms.
+        let v = candidates_over_limit(&pass, 1e9, 2);
+        assert_eq!(v["limit_us"]["p50"], 25_000, "the 51st of 101 limits, 50 M at 2e9 per second");
+        assert_eq!(v["limit_us"]["p99"], 49_500, "the 100th");
+        assert_eq!(v["p50_ratio"].as_f64().unwrap(), 6.0);
+        assert_eq!(v["p99_ratio"].as_f64().unwrap(), 6.0);
+        // Every query with work needs 6x its limit; the one without is left out.
+        for p in ["p50", "p90", "p99", "max"] {
+            assert_eq!(v["per_query"][p].as_f64().unwrap(), 6.0, "{p}");
+        }
+        let empty = candidates_over_limit(&Pass::default(), 1e9, 2);
+        assert!(empty["p50_ratio"].is_null() && empty["per_query"]["p99"].is_null());
     }
 
     #[test]

@@ -27,8 +27,8 @@ use semloc::pipeline::{Localizer, LocalizerConfig};
 use serde_json::{Value, json};
 
 use crate::bench::{
-    Candidates, Pass, Percentiles, STAGES, compare_p99, machine, night_end_to_end, object, per_query_median,
-    proc_status_bytes, read_bandwidth, run_pass, worst_case_query,
+    Candidates, Pass, Percentiles, STAGES, candidates_over_limit, compare_p99, machine, night_end_to_end, object,
+    per_query_median, proc_status_bytes, read_bandwidth, run_pass, worst_case_query,
 };
 use crate::eval::NIGHT_CONDITIONS;
 use crate::import::text::read_conditions;
@@ -123,6 +123,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let label_size = first.labels.as_ref().map_or((1, 1), |l| (l.width, l.height));
 
     let mut per_thread = Vec::new();
+    // Per thread count, the pass the rates are read from (the middle one), for the limits.
+    let mut middle_passes = Vec::new();
     let mut worst_cases = Vec::new();
     let mut kernel = None;
     let mut summaries = Vec::new();
@@ -197,6 +199,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         summaries.push((t, stats.clone(), qps, robust.clone()));
         let stages_json = object(STAGES.iter().zip(&stats).map(|(s, p)| (s.to_string(), p.to_json())));
         let robust_json = object(STAGES.iter().zip(&robust).map(|(s, p)| (s.to_string(), p.to_json())));
+        middle_passes.push(pass.clone());
         per_thread.push((
             t.to_string(),
             json!({
@@ -231,7 +234,11 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let bandwidth = read_bandwidth(256 << 20);
     // The instruction this map's descriptors are matched with (AVX2: `vpmaddubsw` for I4, I2).
     let matching_peak = peaks.matching(map.descriptor_kind());
-    for (_, v) in per_thread.iter_mut() {
+    for (((_, v), pass), &t) in per_thread.iter_mut().zip(&middle_passes).zip(&threads) {
+        v["candidates_wall_over_matching_limit"] = candidates_over_limit(pass, matching_peak, t);
+        if let Some(vnni) = vnni_peak.filter(|_| map.descriptor_kind() != DescriptorKind::F16) {
+            v["candidates_wall_over_vpdpbusd_limit"] = candidates_over_limit(pass, vnni, t);
+        }
         let m = v["matching_madd_per_s_per_core"].as_f64().unwrap_or(0.0);
         let r = v["retrieval_fma_per_s"].as_f64().unwrap_or(0.0);
         let b = v["retrieval_bytes_per_s"].as_f64().unwrap_or(0.0);
@@ -344,6 +351,14 @@ fn print_summary(report: &Value, summaries: &[(usize, Vec<Percentiles>, f64, Vec
             println!(
                 "  end_to_end over each query's median of the passes (stalls of one pass removed): p50 {} p90 {} p99 {} max {}",
                 e.p50, e.p90, e.p99, e.max
+            );
+        }
+        let limit = &report["threads"][t.to_string()]["candidates_wall_over_matching_limit"];
+        if let (Some(p50), Some(p99)) = (limit["p50_ratio"].as_f64(), limit["p99_ratio"].as_f64()) {
+            println!(
+                "  candidates_wall over the time the matching peak allows for the matching work: p50 {p50:.2}x, p99 {p99:.2}x (per query: p50 {:.2}x, p99 {:.2}x)",
+                limit["per_query"]["p50"].as_f64().unwrap_or(f64::NAN),
+                limit["per_query"]["p99"].as_f64().unwrap_or(f64::NAN)
             );
         }
         let night = &report["threads"][t.to_string()]["night"];
