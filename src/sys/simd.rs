@@ -587,7 +587,14 @@ mod x86 {
     /// rows per block depend on the run (see [`vnni_tile`]).
     const QUERY_GROUPS: usize = 4;
     const QUERY_GROUPS_AVX2: usize = 2;
-    const DB_BLOCK_AVX2: usize = 4;
+    /// Db rows per block of the AVX2 integer kernel: with two query groups, 12 accumulators,
+    /// 2 query registers, the broadcast row and the product fill the 16 `ymm` registers
+    /// without a spill. Against 4 rows: 5-8 % more multiply-adds per second on the
+    /// matching bench's U8 cases (`cargo bench --bench matching`, docs/PERFORMANCE.md).
+    const DB_BLOCK_AVX2_INT: usize = 6;
+    /// Db rows per block of the AVX2 code kernel, which also holds the i16 sums of each
+    /// accumulator.
+    const DB_BLOCK_AVX2_CODES: usize = 4;
     const DB_BLOCK_F32: usize = 6;
     const DB_BLOCK_F32_AVX2: usize = 4;
 
@@ -902,10 +909,10 @@ mod x86 {
     ) {
         let query_base: [*const i16; Q] = std::array::from_fn(|g| query[(group + g) * pairs * 16..].as_ptr());
         let mut j = 0;
-        while j + DB_BLOCK_AVX2 <= tile.count {
-            // SAFETY: rows `j..j + DB_BLOCK_AVX2` are in the tile.
-            unsafe { avx2_int_block::<Q, DB_BLOCK_AVX2>(&query_base, group, pairs, j, tile, best) };
-            j += DB_BLOCK_AVX2;
+        while j + DB_BLOCK_AVX2_INT <= tile.count {
+            // SAFETY: rows `j..j + DB_BLOCK_AVX2_INT` are in the tile.
+            unsafe { avx2_int_block::<Q, DB_BLOCK_AVX2_INT>(&query_base, group, pairs, j, tile, best) };
+            j += DB_BLOCK_AVX2_INT;
         }
         while j < tile.count {
             // SAFETY: row `j` is in the tile.
@@ -1027,10 +1034,12 @@ mod x86 {
         let query_base: [*const u8; Q] = std::array::from_fn(|g| query[(group + g) * quads * 32..].as_ptr());
         let offsets: [__m256i; Q] = std::array::from_fn(|g| load256(query_offsets, (group + g) * 8));
         let mut j = 0;
-        while j + DB_BLOCK_AVX2 <= tile.count {
-            // SAFETY: rows `j..j + DB_BLOCK_AVX2` are in the tile.
-            unsafe { avx2_code_block::<Q, DB_BLOCK_AVX2>(&query_base, &offsets, group, quads, flush, j, tile, best) };
-            j += DB_BLOCK_AVX2;
+        while j + DB_BLOCK_AVX2_CODES <= tile.count {
+            // SAFETY: rows `j..j + DB_BLOCK_AVX2_CODES` are in the tile.
+            unsafe {
+                avx2_code_block::<Q, DB_BLOCK_AVX2_CODES>(&query_base, &offsets, group, quads, flush, j, tile, best)
+            };
+            j += DB_BLOCK_AVX2_CODES;
         }
         while j < tile.count {
             // SAFETY: row `j` is in the tile.
