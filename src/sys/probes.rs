@@ -104,13 +104,16 @@ pub fn peak_fma_rate(kernel: Kernel) -> f64 {
     })
 }
 
-/// Runs `run(iterations)` (which returns the multiply-adds it did) a few times with growing
-/// counts and returns the best rate.
+/// Runs `run(iterations)` (which returns the multiply-adds it did) with growing counts, up
+/// to runs of 20 ms, for 0.3 s in all, and returns the best rate. On a shared virtual machine
+/// a 0.1 s window once caught only slowed-down runs (a peak 20 % below the same host's other
+/// measurements that hour, docs/PERFORMANCE.md); the best of a longer window is the
+/// machine's limit more often.
 fn measure_rate(mut run: impl FnMut(u64) -> u64) -> f64 {
     let mut iterations = 1u64 << 14;
     let mut best = 0.0f64;
     let mut measured = 0.0f64;
-    while measured < 0.1 {
+    while measured < 0.3 {
         let start = std::time::Instant::now();
         let madds = run(iterations);
         let seconds = start.elapsed().as_secs_f64();

@@ -590,7 +590,7 @@ mod x86 {
     /// Db rows per block of the AVX2 integer kernel: with two query groups, 12 accumulators,
     /// 2 query registers, the broadcast row and the product fill the 16 `ymm` registers
     /// without a spill. Against 4 rows: 5-8 % more multiply-adds per second on the
-    /// matching bench's U8 cases (`cargo bench --bench matching`, docs/PERFORMANCE.md).
+    /// matching bench's U8 and I8 cases (`cargo bench --bench matching`, docs/PERFORMANCE.md).
     const DB_BLOCK_AVX2_INT: usize = 6;
     /// Db rows per block of the AVX2 code kernel, which also holds the i16 sums of each
     /// accumulator.
