@@ -596,7 +596,10 @@ mod x86 {
     /// accumulator.
     const DB_BLOCK_AVX2_CODES: usize = 4;
     const DB_BLOCK_F32: usize = 6;
-    const DB_BLOCK_F32_AVX2: usize = 4;
+    /// Db rows per block of the AVX2 float kernel: one independent FMA chain per row, and 8
+    /// chains hide the FMA latency on two FMA pipes (4 did not: 0.45-0.50 of the FMA peak on
+    /// the matching bench's F16 case, 0.64-0.70 with 8; docs/PERFORMANCE.md).
+    const DB_BLOCK_F32_AVX2: usize = 8;
 
     // ---------------------------------------------------------------- vector loads and stores
 
