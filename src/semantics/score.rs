@@ -94,6 +94,8 @@ pub fn score_pose(
 ///
 /// Enumerates the grid cells within `radius` (map units, in the ground plane) of the
 /// camera centre, rows nearest the camera first, testing at most `budget` points.
+/// Cells wholly behind the camera are skipped unread: their points could not project, and
+/// they count as tested, so the budget cuts the walk where a walk through them would.
 /// Returns `(points tested, whether the budget cut the walk short)`.
 #[allow(clippy::too_many_arguments)]
 pub fn visit_visible_points(
@@ -133,16 +135,34 @@ pub fn visit_visible_points(
         let offset = (k + 1) / 2;
         if k % 2 == 1 { centre_row - offset } else { centre_row + offset }
     };
+    let behind = BehindCamera::new(meta, pose_local, centre64);
     let rows = (v1 - v0 + 1) * 2 + 1;
     for k in 0..rows {
         let iv = row_of(k);
         if iv < v0 || iv > v1 {
             continue;
         }
-        let first = iv * nu + u0;
-        let last = iv * nu + u1 + 1;
-        let (Some(start), Some(end)) = (cells.get(first as usize), cells.get(last as usize)) else { continue };
-        let (start, end) = (start.get() as usize, end.get() as usize);
+        // The row's cells behind the camera form a run at one end; the others, one range.
+        let (mut keep_first, mut keep_last) = (u0, u1);
+        while keep_first <= keep_last && behind.holds(keep_first, iv) {
+            keep_first += 1;
+        }
+        while keep_last >= keep_first && behind.holds(keep_last, iv) {
+            keep_last -= 1;
+        }
+        let offset = |iu: i64| cells.get((iv * nu + iu) as usize).map(|c| c.get() as usize);
+        let (Some(row_start), Some(start), Some(end), Some(row_end)) =
+            (offset(u0), offset(keep_first), offset(keep_last + 1), offset(u1 + 1))
+        else {
+            continue;
+        };
+        // A culled cell's points would be tested and rejected one by one: count them as
+        // tested, so that the budget cuts the walk where it would without the cull.
+        let before = start.saturating_sub(row_start);
+        if tested as usize + before > budget {
+            return (cut_at(budget), true);
+        }
+        tested += before as u32;
         let Some(range) = points.get(start..end.max(start)) else { continue };
         for p in range {
             if tested as usize >= budget {
@@ -173,6 +193,86 @@ pub fn visit_visible_points(
             }
             visit(px, label, seen);
         }
+        let after = row_end.saturating_sub(end.max(start));
+        if tested as usize + after > budget {
+            return (cut_at(budget), true);
+        }
+        tested += after as u32;
     }
     (tested, false)
+}
+
+/// The count of tested points when the budget cuts the walk: the budget itself (a budget
+/// beyond `u32::MAX` points is never reached, as `POINTS` holds fewer).
+fn cut_at(budget: usize) -> u32 {
+    u32::try_from(budget).unwrap_or(u32::MAX)
+}
+
+/// Which grid cells lie wholly behind the camera: every point in them that passes Eq. (1)
+/// would have `x_cam.z <= 0`, so none can project.
+///
+/// Eq. (1) keeps a point `X` only within `d_max <= max_d_max = D` of the camera centre
+/// `C`. Write the optical axis (the rotation's third row, local frame) as
+/// `a = alpha * axis_u + beta * axis_v + gamma * n` with `n = axis_u x axis_v`; then
+/// `x_cam.z = a . (X - C) = alpha * du + beta * dv + gamma * n . (X - C)`, where `du`,
+/// `dv` are the plane coordinates of `X - C`, and the last term is at most
+/// `|gamma| |n| D`. A cell is culled when the largest `alpha * du + beta * dv` over its
+/// extent (border cells extend to infinity outwards, as points outside the grid are
+/// clamped into them) plus that term is still below `-margin`. The margin covers the
+/// rounding of the single-precision positions, cell bounds and `x_cam`.
+struct BehindCamera {
+    /// `alpha`, `beta`; `None` when the grid's axes are degenerate (nothing is culled).
+    plane: Option<[f64; 2]>,
+    /// `u`, `v` of the camera centre, relative to the grid's corner.
+    centre_uv: [f64; 2],
+    /// `|gamma| |n| D + margin`: what a point's height off the grid plane can add to
+    /// `x_cam.z`, plus the rounding margin.
+    slack: f64,
+    cell: f64,
+    cells: [i64; 2],
+}
+
+impl BehindCamera {
+    fn new(meta: &MapMeta, pose_local: &Pose, centre: DVec3) -> Self {
+        let axis =
+            |a: [zerocopy::little_endian::F32; 3]| DVec3::new(a[0].get().into(), a[1].get().into(), a[2].get().into());
+        let (axis_u, axis_v) = (axis(meta.grid_axis_u), axis(meta.grid_axis_v));
+        let optical = pose_local.rotation.conjugate() * DVec3::Z;
+        let n = axis_u.cross(axis_v);
+        let (uu, uv, vv) = (axis_u.dot(axis_u), axis_u.dot(axis_v), axis_v.dot(axis_v));
+        let det = uu * vv - uv * uv;
+        let (bu, bv) = (optical.dot(axis_u), optical.dot(axis_v));
+        let cell = f64::from(meta.grid_cell_size.get());
+        let d = f64::from(meta.max_d_max.get());
+        let usable = det > 1e-3 && cell.is_finite() && d.is_finite() && optical.is_finite();
+        let plane = usable.then(|| [(vv * bu - uv * bv) / det, (uu * bv - uv * bu) / det]);
+        let gamma = optical.dot(n) / n.length_squared().max(f64::MIN_POSITIVE);
+        let margin = 0.01 * cell + 1e-3 * d + 1e-3;
+        let origin = [f64::from(meta.grid_origin_uv[0].get()), f64::from(meta.grid_origin_uv[1].get())];
+        Self {
+            plane,
+            centre_uv: [centre.dot(axis_u) - origin[0], centre.dot(axis_v) - origin[1]],
+            slack: gamma.abs() * n.length() * d + margin,
+            cell,
+            cells: [i64::from(meta.grid_nu.get()), i64::from(meta.grid_nv.get())],
+        }
+    }
+
+    /// Cell `(iu, iv)` is behind the camera.
+    fn holds(&self, iu: i64, iv: i64) -> bool {
+        let Some(coefficients) = self.plane else { return false };
+        let mut largest = self.slack;
+        for ((index, &coefficient), (&centre, &count)) in
+            [iu, iv].iter().zip(&coefficients).zip(self.centre_uv.iter().zip(&self.cells))
+        {
+            // The cell's extent along this axis, unbounded outwards at the border.
+            let low = if *index == 0 { f64::NEG_INFINITY } else { *index as f64 * self.cell };
+            let high = if *index == count - 1 { f64::INFINITY } else { (*index + 1) as f64 * self.cell };
+            let edge = if coefficient > 0.0 { high } else { low };
+            if coefficient != 0.0 {
+                largest += coefficient * (edge - centre);
+            }
+        }
+        largest < 0.0
+    }
 }

@@ -1,0 +1,181 @@
+//! The semantic score's walk over the map (`visit_visible_points`) skips grid cells that
+//! lie behind the camera. These tests hold it to the plain walk, which tests every point
+//! of every cell near the camera: the same points visited in the same order, the same
+//! count of tested points, and the same budget cut, for cameras looking in every
+//! direction on the tiny world.
+
+mod common;
+
+use glam::{DQuat, DVec3, Mat3};
+use semloc::geometry::{Camera, Pose};
+use semloc::map::layout::MapMeta;
+use semloc::map::layout::PointRecord;
+use semloc::rng::SplitMix64;
+use semloc::semantics::{LabelView, passes_eq1, visit_visible_points};
+use zerocopy::little_endian::U32;
+
+/// What one walk saw: every visit `(pixel bits, map label, query label)`, the points
+/// tested and whether the budget cut it.
+#[derive(Debug, PartialEq)]
+struct Walk {
+    visits: Vec<([u64; 2], u8, u8)>,
+    tested: u32,
+    truncated: bool,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn culled_walk(
+    meta: &MapMeta,
+    points: &[PointRecord],
+    cells: &[U32],
+    pose: &Pose,
+    camera: &Camera,
+    labels: &LabelView<'_>,
+    radius: f32,
+    budget: usize,
+) -> Walk {
+    let mut visits = Vec::new();
+    let (tested, truncated) =
+        visit_visible_points(meta, points, cells, pose, camera, labels, radius, budget, |px, map_label, seen| {
+            visits.push(([px.x.to_bits(), px.y.to_bits()], map_label, seen))
+        });
+    Walk { visits, tested, truncated }
+}
+
+/// The walk without the cull: every point of every cell of the square around the camera,
+/// rows nearest the camera first, as `visit_visible_points` documents it.
+#[allow(clippy::too_many_arguments)]
+fn plain_walk(
+    meta: &MapMeta,
+    points: &[PointRecord],
+    cells: &[U32],
+    pose: &Pose,
+    camera: &Camera,
+    labels: &LabelView<'_>,
+    radius: f32,
+    budget: usize,
+) -> Walk {
+    let mut walk = Walk { visits: Vec::new(), tested: 0, truncated: false };
+    let centre = pose.center().as_vec3();
+    let (nu, nv) = (meta.grid_nu.get() as i64, meta.grid_nv.get() as i64);
+    let cell = meta.grid_cell_size.get();
+    let axis = |a: [zerocopy::little_endian::F32; 3]| glam::Vec3::from_array(a.map(|v| v.get()));
+    let (u, v) = (
+        centre.dot(axis(meta.grid_axis_u)) - meta.grid_origin_uv[0].get(),
+        centre.dot(axis(meta.grid_axis_v)) - meta.grid_origin_uv[1].get(),
+    );
+    let clamp = |x: f32, n: i64| ((x / cell).floor() as i64).clamp(0, n - 1);
+    let (u0, u1) = (clamp(u - radius, nu), clamp(u + radius, nu));
+    let (v0, v1) = (clamp(v - radius, nv), clamp(v + radius, nv));
+    let rotation = Mat3::from_quat(pose.rotation.as_quat());
+    let translation = pose.translation.as_vec3();
+    let centre_row = clamp(v, nv);
+    for k in 0..(v1 - v0 + 1) * 2 + 1 {
+        let offset = (k + 1) / 2;
+        let iv = if k % 2 == 1 { centre_row - offset } else { centre_row + offset };
+        if iv < v0 || iv > v1 {
+            continue;
+        }
+        let start = cells[(iv * nu + u0) as usize].get() as usize;
+        let end = cells[(iv * nu + u1 + 1) as usize].get() as usize;
+        for p in &points[start..end] {
+            if walk.tested as usize >= budget {
+                walk.truncated = true;
+                return walk;
+            }
+            walk.tested += 1;
+            if p.label == 255
+                || !passes_eq1(p.position(), p.view_dir(), p.d_min.get(), p.d_max.get(), p.theta.get(), centre)
+            {
+                continue;
+            }
+            let x_cam = rotation * p.position() + translation;
+            if !(x_cam.z > 0.0) {
+                continue;
+            }
+            let Some(px) = camera.project(x_cam.as_dvec3()) else { continue };
+            if !(px.x >= 0.0 && px.y >= 0.0 && px.x < camera.width as f64 && px.y < camera.height as f64) {
+                continue;
+            }
+            let seen = labels.sample(px.x, px.y, camera.width, camera.height);
+            if seen != 255 {
+                walk.visits.push(([px.x.to_bits(), px.y.to_bits()], p.label, seen));
+            }
+        }
+    }
+    walk
+}
+
+/// A unit vector uniform on the sphere.
+fn random_direction(rng: &mut SplitMix64) -> DVec3 {
+    loop {
+        let v = DVec3::new(rng.next_f64() * 2.0 - 1.0, rng.next_f64() * 2.0 - 1.0, rng.next_f64() * 2.0 - 1.0);
+        if v.length_squared() > 1e-4 && v.length_squared() <= 1.0 {
+            return v.normalize();
+        }
+    }
+}
+
+#[test]
+fn the_culled_walk_visits_what_the_plain_walk_visits_in_every_direction() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let meta = map.meta();
+    let query = tiny.queries.iter().find(|q| q.labels.is_some()).expect("a query with labels");
+    let label_image = query.labels.as_ref().expect("labels");
+    let labels = LabelView::new(label_image.width, label_image.height, &label_image.data).expect("label view");
+    let camera = &query.camera;
+    let radius = meta.max_d_max.get();
+    let mut rng = SplitMix64::for_stream(7, 0);
+    let (mut poses, mut visited, mut cut) = (0, 0, 0);
+    for image in map.images().iter().step_by(3) {
+        let pose = image.pose().expect("database pose");
+        let centre = pose.center();
+        // The database camera itself, turned about its vertical axis, and random
+        // orientations (looking up, down, backwards) at the same centre.
+        let mut rotations = vec![pose.rotation];
+        for quarter in 1..4 {
+            rotations.push(DQuat::from_rotation_y(f64::from(quarter) * std::f64::consts::FRAC_PI_2) * pose.rotation);
+        }
+        for _ in 0..4 {
+            rotations.push(DQuat::from_axis_angle(random_direction(&mut rng), rng.next_f64() * std::f64::consts::PI));
+        }
+        for rotation in rotations {
+            let turned = Pose::new(rotation, -(rotation * centre));
+            for budget in [usize::MAX, 30_000, 1_000, 97] {
+                let culled =
+                    culled_walk(meta, map.points(), map.grid_cells(), &turned, camera, &labels, radius, budget);
+                let plain = plain_walk(meta, map.points(), map.grid_cells(), &turned, camera, &labels, radius, budget);
+                assert_eq!(culled, plain, "pose {turned:?}, budget {budget}");
+                visited += culled.visits.len();
+                cut += usize::from(culled.truncated);
+            }
+            poses += 1;
+        }
+    }
+    assert!(poses >= 50, "{poses} poses");
+    assert!(visited > 1_000 && cut > 0, "the walks visited {visited} points, {cut} cut by the budget");
+}
+
+#[test]
+fn the_walk_still_reads_labels_where_it_culls_nothing() {
+    // A camera looking straight down from above the map's centre: no cell lies wholly
+    // behind it, so both walks test every point of the square.
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let meta = map.meta();
+    let query = tiny.queries.iter().find(|q| q.labels.is_some()).expect("a query with labels");
+    let label_image = query.labels.as_ref().expect("labels");
+    let labels = LabelView::new(label_image.width, label_image.height, &label_image.data).expect("label view");
+    let up = glam::Vec3::from_array(meta.up.map(|v| v.get())).as_dvec3();
+    let mean: DVec3 = map.points().iter().map(|p| p.position().as_dvec3()).sum::<DVec3>() / map.points().len() as f64;
+    let centre = mean + up * 20.0;
+    // The camera's z (optical axis) along -up.
+    let rotation = DQuat::from_rotation_arc(-up, DVec3::Z);
+    let pose = Pose::new(rotation, -(rotation * centre));
+    let radius = meta.max_d_max.get();
+    let culled = culled_walk(meta, map.points(), map.grid_cells(), &pose, &query.camera, &labels, radius, usize::MAX);
+    let plain = plain_walk(meta, map.points(), map.grid_cells(), &pose, &query.camera, &labels, radius, usize::MAX);
+    assert_eq!(culled, plain);
+    assert!(culled.tested > 0);
+}
