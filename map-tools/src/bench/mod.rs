@@ -51,6 +51,26 @@ pub const STAGES: [&str; 12] = [
     "end_to_end",
 ];
 
+/// The index of the stage `name` in [`STAGES`]. Called in a constant (`const {
+/// stage_index("matching") }`), a name that is not a stage stops the build.
+pub const fn stage_index(name: &str) -> usize {
+    let mut i = 0;
+    while i < STAGES.len() {
+        let (stage, name) = (STAGES[i].as_bytes(), name.as_bytes());
+        if stage.len() == name.len() {
+            let mut k = 0;
+            while k < stage.len() && stage[k] == name[k] {
+                k += 1;
+            }
+            if k == stage.len() {
+                return i;
+            }
+        }
+        i += 1;
+    }
+    panic!("not a stage of STAGES")
+}
+
 /// The values of [`STAGES`] of one query; `end_to_end_us` is the bench's own wall time.
 pub fn stage_values(t: &StageTimings, end_to_end_us: u64) -> [u64; STAGES.len()] {
     [
@@ -123,7 +143,7 @@ fn nearest_rank<T: Copy>(sorted: &[T], p: f64) -> Option<T> {
 /// limit's p99 (`p50_ratio`, `p99_ratio`), and the percentiles of each query's own ratio
 /// (`per_query`; queries without matching work are left out).
 pub fn candidates_over_limit(pass: &Pass, peak_per_core: f64, threads: usize) -> Value {
-    let wall = STAGES.iter().position(|s| *s == "candidates_wall").expect("a stage");
+    let wall = const { stage_index("candidates_wall") };
     let rate = peak_per_core * threads.max(1) as f64;
     let limits: Vec<f64> = pass.matching_madds_per_query.iter().map(|m| m / rate * 1e6).collect();
     let limit_us = Percentiles::of(&limits.iter().map(|l| l.round() as u64).collect::<Vec<_>>());
@@ -574,7 +594,7 @@ mod tests {
 
     #[test]
     fn candidate_phase_is_compared_with_the_time_its_matching_needs_at_the_peak() {
-        let wall = STAGES.iter().position(|s| *s == "candidates_wall").unwrap();
+        let wall = const { stage_index("candidates_wall") };
         // Query q: (q + 1) M multiply-adds, a phase of 3 (q + 1) ms; one query without work.
         let mut stages: Vec<[u64; STAGES.len()]> = (0..100u64)
             .map(|q| {

@@ -28,7 +28,7 @@ use serde_json::{Value, json};
 
 use crate::bench::{
     Candidates, Pass, Percentiles, STAGES, candidates_over_limit, compare_p99, machine, night_end_to_end, object,
-    per_query_median, proc_status_bytes, read_bandwidth, run_pass, worst_case_query,
+    per_query_median, proc_status_bytes, read_bandwidth, run_pass, stage_index, worst_case_query,
 };
 use crate::eval::NIGHT_CONDITIONS;
 use crate::import::text::read_conditions;
@@ -147,10 +147,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
         let robust = per_query_median(&passes);
         let qps = median(passes.iter().map(|p| p.stages.len() as f64 / p.wall_secs.max(1e-9)).collect());
         let pass = &passes[passes.len() / 2];
-        let stage_secs =
-            |name: &str| STAGES.iter().position(|s| *s == name).map_or(0.0, |i| pass.stage_sum(i) as f64 * 1e-6);
-        let matching_rate = pass.matching_madds / stage_secs("matching").max(1e-9);
-        let retrieval_secs = stage_secs("retrieval").max(1e-9);
+        let stage_secs = |stage: usize| pass.stage_sum(stage) as f64 * 1e-6;
+        let matching_rate = pass.matching_madds / stage_secs(const { stage_index("matching") }).max(1e-9);
+        let retrieval_secs = stage_secs(const { stage_index("retrieval") }).max(1e-9);
         let workspace = localizer.workspace_bytes();
 
         // The worst case: at the run's k and at the largest k the capacities allow.
@@ -217,7 +216,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 "matching_madd_per_s_per_core": matching_rate,
                 "retrieval_fma_per_s": pass.retrieval_fmas / retrieval_secs,
                 "retrieval_bytes_per_s": pass.retrieval_bytes / retrieval_secs,
-                "final_ransac_us_per_iteration": stage_secs("final_ransac") * 1e6 / (pass.final_iterations.max(1) as f64),
+                "final_ransac_us_per_iteration": stage_secs(const { stage_index("final_ransac") }) * 1e6 / (pass.final_iterations.max(1) as f64),
                 "night": night_json,
             }),
         ));
