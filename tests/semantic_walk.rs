@@ -6,10 +6,12 @@
 
 mod common;
 
-use glam::{DQuat, DVec3, Mat3};
+use std::f64::consts::{FRAC_PI_2, PI};
+
+use glam::{DQuat, DVec3, Mat3, Vec3};
 use semloc::geometry::{Camera, Pose};
-use semloc::map::layout::MapMeta;
-use semloc::map::layout::PointRecord;
+use semloc::map::layout::{MapMeta, PointRecord};
+use semloc::map::{Map, MappedFile};
 use semloc::rng::SplitMix64;
 use semloc::semantics::{LabelView, passes_eq1, visit_visible_points};
 use zerocopy::little_endian::U32;
@@ -23,20 +25,22 @@ struct Walk {
     truncated: bool,
 }
 
-#[allow(clippy::too_many_arguments)]
-fn culled_walk(
-    meta: &MapMeta,
-    points: &[PointRecord],
-    cells: &[U32],
-    pose: &Pose,
-    camera: &Camera,
-    labels: &LabelView<'_>,
+/// What every walk of a test reads: the map's sections, the camera, the query's labels and
+/// the scoring radius.
+struct Scene<'a> {
+    meta: &'a MapMeta,
+    points: &'a [PointRecord],
+    cells: &'a [U32],
+    camera: &'a Camera,
+    labels: LabelView<'a>,
     radius: f32,
-    budget: usize,
-) -> Walk {
+}
+
+fn culled_walk(scene: &Scene<'_>, pose: &Pose, budget: usize) -> Walk {
+    let Scene { meta, points, cells, camera, labels, radius } = scene;
     let mut visits = Vec::new();
     let (tested, truncated) =
-        visit_visible_points(meta, points, cells, pose, camera, labels, radius, budget, |px, map_label, seen| {
+        visit_visible_points(meta, points, cells, pose, camera, labels, *radius, budget, |px, map_label, seen| {
             visits.push(([px.x.to_bits(), px.y.to_bits()], map_label, seen))
         });
     Walk { visits, tested, truncated }
@@ -44,22 +48,13 @@ fn culled_walk(
 
 /// The walk without the cull: every point of every cell of the square around the camera,
 /// rows nearest the camera first, as `visit_visible_points` documents it.
-#[allow(clippy::too_many_arguments)]
-fn plain_walk(
-    meta: &MapMeta,
-    points: &[PointRecord],
-    cells: &[U32],
-    pose: &Pose,
-    camera: &Camera,
-    labels: &LabelView<'_>,
-    radius: f32,
-    budget: usize,
-) -> Walk {
+fn plain_walk(scene: &Scene<'_>, pose: &Pose, budget: usize) -> Walk {
+    let &Scene { meta, points, cells, camera, ref labels, radius } = scene;
     let mut walk = Walk { visits: Vec::new(), tested: 0, truncated: false };
     let centre = pose.center().as_vec3();
     let (nu, nv) = (meta.grid_nu.get() as i64, meta.grid_nv.get() as i64);
     let cell = meta.grid_cell_size.get();
-    let axis = |a: [zerocopy::little_endian::F32; 3]| glam::Vec3::from_array(a.map(|v| v.get()));
+    let axis = |a: [zerocopy::little_endian::F32; 3]| Vec3::from_array(a.map(|v| v.get()));
     let (u, v) = (
         centre.dot(axis(meta.grid_axis_u)) - meta.grid_origin_uv[0].get(),
         centre.dot(axis(meta.grid_axis_v)) - meta.grid_origin_uv[1].get(),
@@ -116,66 +111,71 @@ fn random_direction(rng: &mut SplitMix64) -> DVec3 {
     }
 }
 
-#[test]
-fn the_culled_walk_visits_what_the_plain_walk_visits_in_every_direction() {
+/// Runs `test` on the tiny world's map, with the camera and labels of its first query
+/// that has labels, at the map's largest `d_max` as the radius.
+fn on_the_tiny_world(test: impl FnOnce(&Scene<'_>, &Map<MappedFile>)) {
     let tiny = common::tiny();
     let map = tiny.map();
-    let meta = map.meta();
     let query = tiny.queries.iter().find(|q| q.labels.is_some()).expect("a query with labels");
     let label_image = query.labels.as_ref().expect("labels");
-    let labels = LabelView::new(label_image.width, label_image.height, &label_image.data).expect("label view");
-    let camera = &query.camera;
-    let radius = meta.max_d_max.get();
-    let mut rng = SplitMix64::for_stream(7, 0);
-    let (mut poses, mut visited, mut cut) = (0, 0, 0);
-    for image in map.images().iter().step_by(3) {
-        let pose = image.pose().expect("database pose");
-        let centre = pose.center();
-        // The database camera itself, turned about its vertical axis, and random
-        // orientations (looking up, down, backwards) at the same centre.
-        let mut rotations = vec![pose.rotation];
-        for quarter in 1..4 {
-            rotations.push(DQuat::from_rotation_y(f64::from(quarter) * std::f64::consts::FRAC_PI_2) * pose.rotation);
-        }
-        for _ in 0..4 {
-            rotations.push(DQuat::from_axis_angle(random_direction(&mut rng), rng.next_f64() * std::f64::consts::PI));
-        }
-        for rotation in rotations {
-            let turned = Pose::new(rotation, -(rotation * centre));
-            for budget in [usize::MAX, 30_000, 1_000, 97] {
-                let culled =
-                    culled_walk(meta, map.points(), map.grid_cells(), &turned, camera, &labels, radius, budget);
-                let plain = plain_walk(meta, map.points(), map.grid_cells(), &turned, camera, &labels, radius, budget);
-                assert_eq!(culled, plain, "pose {turned:?}, budget {budget}");
-                visited += culled.visits.len();
-                cut += usize::from(culled.truncated);
+    let scene = Scene {
+        meta: map.meta(),
+        points: map.points(),
+        cells: map.grid_cells(),
+        camera: &query.camera,
+        labels: LabelView::new(label_image.width, label_image.height, &label_image.data).expect("label view"),
+        radius: map.meta().max_d_max.get(),
+    };
+    test(&scene, &map);
+}
+
+#[test]
+fn the_culled_walk_visits_what_the_plain_walk_visits_in_every_direction() {
+    on_the_tiny_world(|scene, map| {
+        let mut rng = SplitMix64::for_stream(7, 0);
+        let (mut poses, mut visited, mut cut) = (0, 0, 0);
+        for image in map.images().iter().step_by(3) {
+            let pose = image.pose().expect("database pose");
+            let centre = pose.center();
+            // The database camera itself, turned about its vertical axis, and random
+            // orientations (looking up, down, backwards) at the same centre.
+            let mut rotations = vec![pose.rotation];
+            for quarter in 1..4 {
+                rotations.push(DQuat::from_rotation_y(f64::from(quarter) * FRAC_PI_2) * pose.rotation);
             }
-            poses += 1;
+            for _ in 0..4 {
+                rotations.push(DQuat::from_axis_angle(random_direction(&mut rng), rng.next_f64() * PI));
+            }
+            for rotation in rotations {
+                let turned = Pose::new(rotation, -(rotation * centre));
+                for budget in [usize::MAX, 30_000, 1_000, 97] {
+                    let culled = culled_walk(scene, &turned, budget);
+                    assert_eq!(culled, plain_walk(scene, &turned, budget), "pose {turned:?}, budget {budget}");
+                    visited += culled.visits.len();
+                    cut += usize::from(culled.truncated);
+                }
+                poses += 1;
+            }
         }
-    }
-    assert!(poses >= 50, "{poses} poses");
-    assert!(visited > 1_000 && cut > 0, "the walks visited {visited} points, {cut} cut by the budget");
+        assert!(poses >= 50, "{poses} poses");
+        assert!(visited > 1_000 && cut > 0, "the walks visited {visited} points, {cut} cut by the budget");
+    });
 }
 
 #[test]
 fn the_walk_still_reads_labels_where_it_culls_nothing() {
-    // A camera looking straight down from above the map's centre: no cell lies wholly
+    // A camera looking straight down from above the map's points: no cell lies wholly
     // behind it, so both walks test every point of the square.
-    let tiny = common::tiny();
-    let map = tiny.map();
-    let meta = map.meta();
-    let query = tiny.queries.iter().find(|q| q.labels.is_some()).expect("a query with labels");
-    let label_image = query.labels.as_ref().expect("labels");
-    let labels = LabelView::new(label_image.width, label_image.height, &label_image.data).expect("label view");
-    let up = glam::Vec3::from_array(meta.up.map(|v| v.get())).as_dvec3();
-    let mean: DVec3 = map.points().iter().map(|p| p.position().as_dvec3()).sum::<DVec3>() / map.points().len() as f64;
-    let centre = mean + up * 20.0;
-    // The camera's z (optical axis) along -up.
-    let rotation = DQuat::from_rotation_arc(-up, DVec3::Z);
-    let pose = Pose::new(rotation, -(rotation * centre));
-    let radius = meta.max_d_max.get();
-    let culled = culled_walk(meta, map.points(), map.grid_cells(), &pose, &query.camera, &labels, radius, usize::MAX);
-    let plain = plain_walk(meta, map.points(), map.grid_cells(), &pose, &query.camera, &labels, radius, usize::MAX);
-    assert_eq!(culled, plain);
-    assert!(culled.tested > 0);
+    on_the_tiny_world(|scene, map| {
+        let up = Vec3::from_array(scene.meta.up.map(|v| v.get())).as_dvec3();
+        let points = map.points();
+        let mean = points.iter().map(|p| p.position().as_dvec3()).sum::<DVec3>() / points.len() as f64;
+        let centre = mean + up * 20.0;
+        // The camera's optical axis along -up.
+        let rotation = DQuat::from_rotation_arc(-up, DVec3::Z);
+        let pose = Pose::new(rotation, -(rotation * centre));
+        let culled = culled_walk(scene, &pose, usize::MAX);
+        assert_eq!(culled, plain_walk(scene, &pose, usize::MAX));
+        assert!(culled.tested > 0);
+    });
 }
