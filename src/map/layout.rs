@@ -334,6 +334,12 @@ impl MapMeta {
         usize::try_from(self.grid_nu.get()).ok()?.checked_mul(usize::try_from(self.grid_nv.get()).ok()?)
     }
 
+    /// The grid's two axes, `[grid_axis_u, grid_axis_v]`: unit vectors in the ground plane,
+    /// local frame.
+    pub fn grid_axes(&self) -> [Vec3; 2] {
+        [vec3(self.grid_axis_u), vec3(self.grid_axis_v)]
+    }
+
     /// The grid cell index (`iv * grid_nu + iu`) holding a local-frame position. Positions
     /// outside the grid are clamped to the border cells, so every point has a cell.
     /// `None` when the grid is empty or its cell size is not positive and finite.
@@ -343,8 +349,7 @@ impl MapMeta {
         if nu == 0 || nv == 0 || !(size > 0.0 && size.is_finite()) {
             return None;
         }
-        let axis_u = vec3(self.grid_axis_u);
-        let axis_v = vec3(self.grid_axis_v);
+        let [axis_u, axis_v] = self.grid_axes();
         let u = (local.dot(axis_u) - self.grid_origin_uv[0].get()) / size;
         let v = (local.dot(axis_v) - self.grid_origin_uv[1].get()) / size;
         let iu = clamp_cell(u, nu);

@@ -11,7 +11,6 @@
 
 use glam::{DMat3, DQuat, DVec3};
 
-use crate::map::F32;
 use crate::map::Map;
 use crate::pipeline::config::DEFAULT_PRIOR_MIN_CONFIDENCE;
 use crate::pipeline::result::MAX_REPORTED_CANDIDATES;
@@ -238,8 +237,7 @@ fn gate_cells<D: AsRef<[u8]>>(map: &Map<D>, prior: &Prior, options: &PriorOption
     let meta = map.meta();
     let (nu, nv) = (meta.grid_nu.get() as i64, meta.grid_nv.get() as i64);
     let size = f64::from(meta.grid_cell_size.get());
-    let axis = |v: [F32; 3]| DVec3::new(v[0].get().into(), v[1].get().into(), v[2].get().into());
-    let (axis_u, axis_v) = (axis(meta.grid_axis_u), axis(meta.grid_axis_v));
+    let [axis_u, axis_v] = meta.grid_axes().map(|a| a.as_dvec3());
     let local = prior.position - meta.origin();
     let inflated = prior.covariance + DMat3::from_diagonal(DVec3::splat(options.retrieval_margin.powi(2)));
     let range = |a: DVec3, origin: f32, n: i64| -> (i64, i64) {

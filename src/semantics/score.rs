@@ -2,7 +2,7 @@
 //! the pose that pass Eq. (1) are projected into the query's label image, and the score
 //! is the number whose label agrees with the pixel they land on.
 
-use glam::{DVec2, DVec3, Mat3, Vec3};
+use glam::{DVec2, DVec3, Mat3};
 use zerocopy::little_endian::U32;
 
 use crate::geometry::{Camera, Pose};
@@ -120,8 +120,7 @@ pub fn visit_visible_points(
     if nu <= 0 || nv <= 0 || !(cell > 0.0) || !(radius > 0.0) {
         return (0, false);
     }
-    let axis_u = Vec3::from_array(meta.grid_axis_u.map(|v| v.get()));
-    let axis_v = Vec3::from_array(meta.grid_axis_v.map(|v| v.get()));
+    let [axis_u, axis_v] = meta.grid_axes();
     let (u, v) = (centre.dot(axis_u) - meta.grid_origin_uv[0].get(), centre.dot(axis_v) - meta.grid_origin_uv[1].get());
     let clamp = |x: f32, n: i64| ((x / cell).floor() as i64).clamp(0, n - 1);
     let (u0, u1) = (clamp(u - radius, nu), clamp(u + radius, nu));
@@ -234,9 +233,7 @@ struct BehindCamera {
 
 impl BehindCamera {
     fn new(meta: &MapMeta, pose_local: &Pose, centre: DVec3) -> Self {
-        let axis =
-            |a: [zerocopy::little_endian::F32; 3]| DVec3::new(a[0].get().into(), a[1].get().into(), a[2].get().into());
-        let (axis_u, axis_v) = (axis(meta.grid_axis_u), axis(meta.grid_axis_v));
+        let [axis_u, axis_v] = meta.grid_axes().map(|a| a.as_dvec3());
         let optical = pose_local.rotation.conjugate() * DVec3::Z;
         let n = axis_u.cross(axis_v);
         let (uu, uv, vv) = (axis_u.dot(axis_u), axis_u.dot(axis_v), axis_v.dot(axis_v));
