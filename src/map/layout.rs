@@ -319,6 +319,14 @@ impl MapMeta {
         DVec3::new(self.origin[0].get(), self.origin[1].get(), self.origin[2].get())
     }
 
+    /// A world-to-camera pose given in the map's local frame (`X_local = X_world - origin`)
+    /// as a world-to-camera pose in the world frame.
+    pub fn pose_to_world(&self, local: &Pose) -> Pose {
+        // x_cam = R (X - o) + t_l = R X + (t_l - R o)
+        let origin = self.origin();
+        Pose::new(local.rotation, local.translation - local.rotation * origin)
+    }
+
     /// The descriptor storage kind, `None` for an unknown code.
     pub fn descriptor_kind(&self) -> Option<DescriptorKind> {
         DescriptorKind::from_code(self.descriptor_kind.get() & !DESCRIPTORS_PROJECTED)

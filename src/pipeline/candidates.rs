@@ -13,8 +13,7 @@ use crate::geometry::{Camera, Pose};
 use crate::map::Map;
 use crate::matching::{MatchScratch, PreparedQuery, RatioMatch};
 use crate::pipeline::config::LocalizerConfig;
-use crate::pipeline::localizer::{micros, to_world};
-use crate::pipeline::result::{CandidateResult, MAX_REPORTED_CANDIDATES};
+use crate::pipeline::result::{CandidateResult, MAX_REPORTED_CANDIDATES, micros};
 use crate::pipeline::retrieve::Candidates;
 use crate::ransac::{AbsolutePoseRansac, RansacOptions};
 use crate::rng::SplitMix64;
@@ -336,7 +335,7 @@ fn temporary_pose<D: AsRef<[u8]>>(inputs: &CandidateInputs<'_, D>, rank: u32, wo
             slot.result.inliers = est.stats.num_inliers;
             slot.temporary_inliers = stable_partition(&mut slot.matches, worker.ransac.inliers(), &mut worker.matches);
             slot.pose_local = Some(est.pose);
-            slot.result.temporary_pose = Some(to_world(&est.pose, inputs.map.meta().origin()));
+            slot.result.temporary_pose = Some(inputs.map.meta().pose_to_world(&est.pose));
         }
     }
 }

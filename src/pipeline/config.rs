@@ -3,7 +3,6 @@
 use std::time::Duration;
 
 use crate::pipeline::integrity::{ConfidenceModel, LogisticModel};
-use crate::pipeline::prior::PriorOptions;
 use crate::ransac::RansacOptions;
 
 /// How the final pose is found (the paper's Table 1 rows).
@@ -366,6 +365,54 @@ pub const DEFAULT_CONFIDENCE: ConfidenceModel = ConfidenceModel {
         reference: [4.97046328535449, 0.9492803573308367, 0.28705714285714673, 0.0, 0.07261864068977321, 0.07261864068977336, 1.0009071733354362, 2.9437367824845735, 0.8955777502833323, 0.07327387413894451, -4.293477752264871, 0.0],
     },
 };
+
+/// How priors are used.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct PriorOptions {
+    /// Gate width in standard deviations (`k` in the module docs). Default 4: a correct
+    /// fix with Gaussian error falls outside it with probability below 0.3 % (chi-square,
+    /// 3 degrees of freedom), and the margins below widen it further.
+    pub gate_sigmas: f64,
+    /// How far from the prior's centre a database camera may stand and still see the
+    /// query's surroundings, map units (`m`). Default 25: about one block of street
+    /// frontage in the generated and the RobotCar worlds.
+    pub retrieval_margin: f64,
+    /// Slack of the final check, map units (`m_c`): the geo-registration's own error.
+    /// Default 2.
+    pub check_margin: f64,
+    /// When the gated run finds no pose that agrees with the prior, run again with global
+    /// retrieval (the prior may be a multipath outlier). Default true.
+    pub fallback: bool,
+    /// A fallback pose that disagrees with the prior is reported only with at least this
+    /// confidence: the image evidence must be strong to overrule the prior. Default 0.95.
+    pub override_confidence: f64,
+    /// The acceptance threshold of a final pose that agrees with the prior, in [0, 1], in
+    /// place of [`crate::pipeline::LocalizerConfig::min_confidence`] (which still applies to
+    /// a pose that disagrees): the prior has already ruled out the far, aliased places that
+    /// confident wrong poses come from, so fewer right poses need to be turned away. Default
+    /// [`DEFAULT_PRIOR_MIN_CONFIDENCE`], day and night.
+    pub min_confidence: f64,
+    /// With an orientation prior, database images whose optical axis is further than this
+    /// from the prior's (plus `gate_sigmas` of its standard deviation) are not retrieved,
+    /// radians. Default 1.2 (about 70 degrees: a query sees what cameras looking roughly
+    /// the same way saw).
+    pub heading_margin: f64,
+}
+
+impl Default for PriorOptions {
+    fn default() -> Self {
+        Self {
+            gate_sigmas: 4.0,
+            retrieval_margin: 25.0,
+            check_margin: 2.0,
+            fallback: true,
+            override_confidence: 0.95,
+            min_confidence: DEFAULT_PRIOR_MIN_CONFIDENCE,
+            heading_margin: 1.2,
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {

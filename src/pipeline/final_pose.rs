@@ -9,10 +9,9 @@ use crate::geometry::{Camera, CauchyLoss, Pose, pose_covariance};
 use crate::map::Map;
 use crate::pipeline::config::{LocalizerConfig, Mode};
 use crate::pipeline::integrity::{self, Evidence, SecondMode, Status};
-use crate::pipeline::localizer::{micros, to_world};
 use crate::pipeline::pooling::Pool;
 use crate::pipeline::prior::Prior;
-use crate::pipeline::result::Localization;
+use crate::pipeline::result::{Localization, micros};
 use crate::ransac::{AbsolutePoseRansac, PoseEstimate, RansacOptions, StopReason};
 use crate::rng::SplitMix64;
 use crate::semantics::{LabelView, score_pose};
@@ -82,7 +81,7 @@ impl FinalStage {
             })
         };
         let semantic_agreement = agreement(refined);
-        let origin = inputs.map.meta().origin();
+        let meta = inputs.map.meta();
         let second_mode_pose = inputs
             .temporary_poses
             .iter()
@@ -92,7 +91,7 @@ impl FinalStage {
             .max_by_key(|(_, (count, _))| *count)
             .filter(|(_, (count, _))| *count > 0);
         let second_mode = second_mode_pose.map(|(pose, (count, mass))| SecondMode {
-            pose: to_world(pose, origin),
+            pose: meta.pose_to_world(pose),
             inliers: count,
             inlier_ratio: f64::from(count) / f64::from(best_count.max(1)),
             weight_ratio: if best_mass > 0.0 { mass / best_mass } else { 1.0 },
@@ -100,7 +99,7 @@ impl FinalStage {
             semantic_agreement: agreement(pose),
         });
         let keypoints = self.inliers.iter().filter_map(|&i| pool.pairs.get(i as usize));
-        let estimate = to_world(refined, origin);
+        let estimate = meta.pose_to_world(refined);
         // A shift of the frame changes neither orientation nor centre errors: the local
         // frame's covariance is the world frame's.
         out.covariance = pose_covariance(refined, &pool.image_points, &pool.world_points, &self.inliers);

@@ -5,7 +5,7 @@ use std::ops::Deref;
 use std::sync::Arc;
 use std::time::Instant;
 
-use glam::{DVec2, DVec3};
+use glam::DVec2;
 
 use crate::geometry::Pose;
 use crate::map::Map;
@@ -17,7 +17,7 @@ use crate::pipeline::integrity::{RejectReason, Status};
 use crate::pipeline::pooling::Pool;
 use crate::pipeline::prior::{Prior, PriorOptions, PriorOutcome};
 use crate::pipeline::query::{Query, QueryError};
-use crate::pipeline::result::{CandidateResult, Localization, MAX_REPORTED_CANDIDATES};
+use crate::pipeline::result::{CandidateResult, Localization, MAX_REPORTED_CANDIDATES, micros};
 use crate::pipeline::retrieve::{Candidates, RetrievalStage};
 use crate::sys::workers::Workers;
 
@@ -348,8 +348,9 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Localizer<D, M> {
     /// and `min_confidence` does not apply).
     fn pose_of_best_candidate(&self, out: &mut Localization) {
         if let Some(best) = self.candidates.first() {
-            let origin = self.map.meta().origin();
-            out.pose = self.map.images().get(best.image as usize).and_then(|r| r.pose()).map(|p| to_world(&p, origin));
+            let meta = self.map.meta();
+            out.pose =
+                self.map.images().get(best.image as usize).and_then(|r| r.pose()).map(|p| meta.pose_to_world(&p));
             out.estimate = out.pose;
             if out.pose.is_some() {
                 out.status = Status::Localized;
@@ -500,14 +501,4 @@ fn check_min_confidence(min_confidence: f64) -> Result<(), SetupError> {
     } else {
         Err(SetupError::Config("min_confidence must be in [0, 1]"))
     }
-}
-
-/// A pose in the map's local frame (`X_local = X_world - origin`) moved to the world frame.
-pub(super) fn to_world(local: &Pose, origin: DVec3) -> Pose {
-    // x_cam = R (X - o) + t_l = R X + (t_l - R o)
-    Pose::new(local.rotation, local.translation - local.rotation * origin)
-}
-
-pub(super) fn micros(since: Instant) -> u64 {
-    since.elapsed().as_micros() as u64
 }

@@ -12,8 +12,9 @@
 use glam::{DMat3, DQuat, DVec3};
 
 use crate::map::Map;
-use crate::pipeline::config::DEFAULT_PRIOR_MIN_CONFIDENCE;
+pub use crate::pipeline::config::PriorOptions;
 use crate::pipeline::result::MAX_REPORTED_CANDIDATES;
+pub use crate::pipeline::result::PriorOutcome;
 use crate::retrieval::{self, Candidate};
 
 /// What is known of the camera's pose before the frame is looked at.
@@ -81,69 +82,6 @@ impl Prior {
     pub fn check_distance(&self, centre: DVec3, options: &PriorOptions) -> f64 {
         self.distance2(centre, options.check_margin).max(0.0).sqrt()
     }
-}
-
-/// How priors are used.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[non_exhaustive]
-pub struct PriorOptions {
-    /// Gate width in standard deviations (`k` in the module docs). Default 4: a correct
-    /// fix with Gaussian error falls outside it with probability below 0.3 % (chi-square,
-    /// 3 degrees of freedom), and the margins below widen it further.
-    pub gate_sigmas: f64,
-    /// How far from the prior's centre a database camera may stand and still see the
-    /// query's surroundings, map units (`m`). Default 25: about one block of street
-    /// frontage in the generated and the RobotCar worlds.
-    pub retrieval_margin: f64,
-    /// Slack of the final check, map units (`m_c`): the geo-registration's own error.
-    /// Default 2.
-    pub check_margin: f64,
-    /// When the gated run finds no pose that agrees with the prior, run again with global
-    /// retrieval (the prior may be a multipath outlier). Default true.
-    pub fallback: bool,
-    /// A fallback pose that disagrees with the prior is reported only with at least this
-    /// confidence: the image evidence must be strong to overrule the prior. Default 0.95.
-    pub override_confidence: f64,
-    /// The acceptance threshold of a final pose that agrees with the prior, in [0, 1], in
-    /// place of [`crate::pipeline::LocalizerConfig::min_confidence`] (which still applies to
-    /// a pose that disagrees): the prior has already ruled out the far, aliased places that
-    /// confident wrong poses come from, so fewer right poses need to be turned away. Default
-    /// [`DEFAULT_PRIOR_MIN_CONFIDENCE`], day and night.
-    pub min_confidence: f64,
-    /// With an orientation prior, database images whose optical axis is further than this
-    /// from the prior's (plus `gate_sigmas` of its standard deviation) are not retrieved,
-    /// radians. Default 1.2 (about 70 degrees: a query sees what cameras looking roughly
-    /// the same way saw).
-    pub heading_margin: f64,
-}
-
-impl Default for PriorOptions {
-    fn default() -> Self {
-        Self {
-            gate_sigmas: 4.0,
-            retrieval_margin: 25.0,
-            check_margin: 2.0,
-            fallback: true,
-            override_confidence: 0.95,
-            min_confidence: DEFAULT_PRIOR_MIN_CONFIDENCE,
-            heading_margin: 1.2,
-        }
-    }
-}
-
-/// What a prior did to one query.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct PriorOutcome {
-    /// Database images inside the prior's retrieval gate.
-    pub gated_images: u32,
-    /// The gated run found no pose agreeing with the prior and the query ran again with
-    /// global retrieval.
-    pub fell_back: bool,
-    /// Mahalanobis distance (in standard deviations, with the check margin) of the final
-    /// estimate's camera centre from the prior; `None` without an estimate.
-    pub distance: Option<f64>,
-    /// Whether the final estimate agrees with the prior (`distance <= gate_sigmas`).
-    pub agrees: bool,
 }
 
 /// A database image and its squared gate distance, for the candidates of a prior.

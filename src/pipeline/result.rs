@@ -1,13 +1,19 @@
 //! What a localization returns: the pose, the evidence, and where the time went.
 
+use std::time::Instant;
+
 use crate::geometry::{Pose, PoseCovariance};
 use crate::pipeline::integrity::{Evidence, Status};
-use crate::pipeline::prior::PriorOutcome;
 use crate::ransac::StopReason;
 
 /// Largest number of candidates a result reports (a compile-time bound, so results are
 /// returned by value without allocation). Configured capacities above it are clamped.
 pub const MAX_REPORTED_CANDIDATES: usize = 128;
+
+/// Microseconds from `since` to now, as [`StageTimings`] counts them.
+pub(super) fn micros(since: Instant) -> u64 {
+    since.elapsed().as_micros() as u64
+}
 
 /// Microseconds spent per stage of one query.
 ///
@@ -160,4 +166,19 @@ impl Localization {
     pub fn success(&self) -> bool {
         self.pose.is_some()
     }
+}
+
+/// What a prior did to one query.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PriorOutcome {
+    /// Database images inside the prior's retrieval gate.
+    pub gated_images: u32,
+    /// The gated run found no pose agreeing with the prior and the query ran again with
+    /// global retrieval.
+    pub fell_back: bool,
+    /// Mahalanobis distance (in standard deviations, with the check margin) of the final
+    /// estimate's camera centre from the prior; `None` without an estimate.
+    pub distance: Option<f64>,
+    /// Whether the final estimate agrees with the prior (`distance <= gate_sigmas`).
+    pub agrees: bool,
 }
