@@ -128,13 +128,12 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Tracker<D, M> {
         self.failures = 0;
     }
 
-    /// Localizes the next frame of the drive.
+    /// Localizes the next frame of the drive. A query the localizer refuses (`Err`) leaves
+    /// the tracker as it was.
     pub fn track(&mut self, frame: &Frame<'_>) -> Result<Tracked, QueryError> {
-        if frame.odometry.is_none() {
-            // A gap in the drive: the carried pose belongs to a frame this one cannot be
-            // chained to.
-            self.carried = None;
-        }
+        // Without odometry (a gap in the drive) the carried pose belongs to a frame this one
+        // cannot be chained to: no prediction, and nothing is carried past this frame. A
+        // refused query changes nothing.
         let predicted = match (self.carried, frame.odometry) {
             (Some(carried), Some(motion)) => predict(&self.options, &carried, &motion),
             _ => None,
