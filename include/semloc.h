@@ -5,7 +5,9 @@
  * library agree: semloc_abi_compatible() (semloc_abi_version() == SEMLOC_ABI_VERSION).
  *
  * Three calls: semloc_map_open (a map file), semloc_localizer_new (a localizer over it),
- * semloc_localize (one query in, one result out).
+ * semloc_localize (one query in, one result out). For a drive: semloc_tracker_new and
+ * semloc_track, which carry the last accepted pose by the vehicle's odometry as the next
+ * frame's prior.
  *
  * Conventions
  * - Status. Every fallible function returns a semloc_status (stable values, SEMLOC_OK = 0).
@@ -14,10 +16,11 @@
  *   semloc_status_name() names a status. NULL pointers, misaligned arrays, wrong lengths and
  *   short buffers get their status, never undefined behaviour; a Rust panic never crosses
  *   into C: it becomes SEMLOC_PANIC (functions without a status return a neutral value).
- * - Ownership. semloc_map and semloc_localizer are opaque handles owned by the caller: every
- *   semloc_map_open / semloc_localizer_new has its semloc_map_free / semloc_localizer_free,
- *   and freeing NULL does nothing. A localizer holds its own reference to its map, so the map
- *   handle may be freed before the localizers built on it. Structs (semloc_config,
+ * - Ownership. semloc_map, semloc_localizer and semloc_tracker are opaque handles owned by the
+ *   caller: every semloc_map_open / semloc_localizer_new / semloc_tracker_new has its
+ *   semloc_map_free / semloc_localizer_free / semloc_tracker_free, and freeing NULL does
+ *   nothing. A localizer (and a tracker) holds its own reference to its map, so the map handle
+ *   may be freed before the localizers built on it. Structs (semloc_config,
  *   semloc_query, semloc_result, ...) are plain values the caller owns.
  * - Borrowing. Every pointer passed to a call is borrowed for the duration of that call only;
  *   nothing is kept afterwards, so query buffers may be reused or freed as soon as
@@ -27,11 +30,11 @@
  *   returns (semloc_version, semloc_status_name) are static.
  * - Threads. A map handle may be used from any number of threads at once, and several
  *   threads may each run their own localizer over one map at the same time. One localizer
- *   must not be used from two threads at once, and a handle must not be freed while another
- *   thread uses it. Every other function is thread-safe.
- *   semloc_localize does not allocate; a localizer's worker threads are started by
- *   semloc_localizer_new and stopped by semloc_localizer_free. After each job a worker polls
- *   for the next one for up to 200 us before it sleeps.
+ *   (or tracker) must not be used from two threads at once, and a handle must not be freed
+ *   while another thread uses it. Every other function is thread-safe.
+ *   semloc_localize and semloc_track do not allocate; a localizer's worker threads are started
+ *   by semloc_localizer_new and stopped by semloc_localizer_free (a tracker's likewise). After
+ *   each job a worker polls for the next one for up to 200 us before it sleeps.
  * - CPU features. The matcher picks its kernel once per process. On x86-64 Linux with AMX
  *   (Sapphire Rapids and later) it asks the kernel for the AMX tile state
  *   (arch_prctl(ARCH_REQ_XCOMP_PERM)); that enlarges signal frames by about 8 KiB, and Linux
@@ -189,6 +192,27 @@ typedef uint32_t semloc_reject_reason;
 #endif // __STDC_VERSION__ >= 202311L
 #endif // __cplusplus
 
+// Where a tracked frame's prior came from.
+enum semloc_prior_source
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+    // No prior: global retrieval.
+    SEMLOC_PRIOR_NONE = 0,
+    // The last accepted pose carried by odometry.
+    SEMLOC_PRIOR_ODOMETRY = 1,
+    // The frame's GNSS fix (`query->prior`), when there was no usable prediction.
+    SEMLOC_PRIOR_GNSS = 2,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum semloc_prior_source semloc_prior_source;
+#else
+typedef uint32_t semloc_prior_source;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
 // A localizer (opaque): its workspace, allocated once, its worker threads, and its own
 // reference to the map. Use it from one thread at a time; run several localizers (over
 // one map) to localize on several threads at once.
@@ -198,6 +222,11 @@ typedef struct semloc_localizer semloc_localizer;
 // threads may use one map at once. Each localizer built on it holds its own reference,
 // so the handle may be freed before them.
 typedef struct semloc_map semloc_map;
+
+// A tracker (opaque): a localizer of its own, with its workspace and worker threads, and
+// the pose it carries from frame to frame. Use it from one thread at a time, one drive
+// per tracker.
+typedef struct semloc_tracker semloc_tracker;
 
 // A localizer's configuration. Fill it with `semloc_config_default`, change what you
 // need, pass it to `semloc_localizer_new` (which copies it). Flags are `uint8_t`, 0 or 1.
@@ -505,6 +534,39 @@ typedef struct semloc_map_info {
     bool has_labels;
 } semloc_map_info;
 
+// How a tracker carries a pose from frame to frame. Start from
+// `semloc_tracker_options_default()`.
+typedef struct semloc_tracker_options {
+    // Odometry's position error per distance travelled (standard deviation, a fraction of
+    // the distance). Default 0.02.
+    double drift_per_distance;
+    // Odometry's heading error per distance travelled, radians per map unit. Default
+    // 0.002 (about 1 degree per 10 m).
+    double heading_drift_per_distance;
+    // Smallest position standard deviation of a prediction, map units. Default 1.
+    double min_sigma;
+    // Smallest orientation standard deviation of a prediction, radians. Default 0.02.
+    double min_rotation_sigma;
+    // A prediction vaguer than this (largest position standard deviation, map units) is
+    // dropped and the tracker re-initialises. Default 60.
+    double max_sigma;
+    // After this many frames in a row that did not localize, the tracker drops its
+    // prediction and re-initialises. Default 8.
+    uint32_t max_failures;
+} semloc_tracker_options;
+
+// What the tracker did with one frame, beside its `semloc_result`.
+typedef struct semloc_track_info {
+    // Which prior the frame was localized with.
+    semloc_prior_source prior_source;
+    // Whether `predicted` holds the odometry prediction for this frame.
+    bool has_predicted;
+    // The last accepted pose carried by the odometry to this frame (world to camera).
+    struct semloc_pose predicted;
+    // Frames in a row that did not localize, this one included (0 when it localized).
+    uint32_t failures;
+} semloc_track_info;
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
@@ -622,6 +684,72 @@ semloc_status semloc_format_pose(const struct semloc_pose *pose,
                                  char *buf,
                                  size_t len,
                                  size_t *out_len);
+
+// The default tracker options (the values `map-tools localize --sequence` uses).
+// Thread-safe.
+struct semloc_tracker_options semloc_tracker_options_default(void);
+
+// Builds a tracker over `map` with `*config` and `*options` (both copied; `options` NULL:
+// the defaults) and writes its handle to `*out_tracker` (NULL on failure). It sets up a
+// localizer as `semloc_localizer_new` does and holds its own reference to the map. Free it
+// with `semloc_tracker_free`. Statuses: `SEMLOC_INVALID_ARGUMENT` (a configuration or
+// option value out of range), `SEMLOC_SETUP`, `SEMLOC_NULL_PARAMETER`,
+// `SEMLOC_MISALIGNED_POINTER`. Thread-safe.
+//
+// # Safety
+// `map` is NULL or a live map handle; `config` is NULL or points to a `semloc_config`;
+// `options` is NULL or points to a `semloc_tracker_options`; `out_tracker` is NULL or
+// valid for a write of a pointer.
+semloc_status semloc_tracker_new(const struct semloc_map *map,
+                                 const struct semloc_config *config,
+                                 const struct semloc_tracker_options *options,
+                                 struct semloc_tracker **out_tracker);
+
+// Frees a tracker (NULL: nothing): stops its worker threads and releases its workspace
+// and its reference to the map.
+//
+// # Safety
+// `tracker` is NULL or a handle from `semloc_tracker_new` not freed yet and not in use by
+// another thread; it is not used again.
+void semloc_tracker_free(struct semloc_tracker *tracker);
+
+// Forgets the drive: the next frame starts afresh, with no prediction (a new drive, or
+// after the vehicle was moved without odometry).
+//
+// # Safety
+// `tracker` is NULL or a live tracker handle that no other thread uses during the call.
+semloc_status semloc_tracker_reset(struct semloc_tracker *tracker);
+
+// Localizes the next frame of the drive and writes its result to `*out`, as
+// `semloc_localize` does, and, when `info` is not NULL, what the tracker did to `*info`.
+//
+// - `odometry`: the camera's motion since the previous frame given to this tracker, as a
+//   relative pose in COLMAP's convention, `x_this = R * x_previous + t` between the two
+//   camera frames (map units); NULL when there is none (the first frame, a gap): the
+//   tracker then drops the pose it carries.
+// - `query->prior`: the frame's GNSS fix, if the vehicle has one (NULL: none). The
+//   tracker uses it only when it has no prediction of its own; otherwise the prediction
+//   is the prior.
+//
+// A frame whose pose is reported is carried to the next frame with its covariance; one
+// that is not leaves the prediction in place (dead reckoning) until
+// `options.max_failures` frames in a row have failed or the prediction is vaguer than
+// `options.max_sigma`. `SEMLOC_OK` whether or not a pose was found; a refused query is
+// `SEMLOC_QUERY` (or an argument status), with an empty result, an empty `*info`, and the
+// tracker unchanged. Does not allocate.
+//
+// Not thread-safe on one tracker: one call at a time per tracker.
+//
+// # Safety
+// `tracker` is NULL or a live tracker handle that no other thread uses during the call;
+// `query` as for `semloc_localize`; `odometry` is NULL or points to a `semloc_pose`; `out`
+// as for `semloc_localize`; `info` is NULL or valid for a write of a
+// `semloc_track_info`.
+semloc_status semloc_track(struct semloc_tracker *tracker,
+                           const struct semloc_query *query,
+                           const struct semloc_pose *odometry,
+                           struct semloc_result *out,
+                           struct semloc_track_info *info);
 
 // The library's version (`"0.1.0"`), a static NUL-terminated string. Thread-safe.
 const char *semloc_version(void);

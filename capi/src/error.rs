@@ -118,6 +118,8 @@ pub enum Invalid {
     ArrayLength(&'static str),
     /// A flag that is neither 0 nor 1.
     Flag(&'static str),
+    /// A pose whose quaternion is zero or not finite, or whose translation is not finite.
+    Pose(&'static str),
 }
 
 impl fmt::Display for Invalid {
@@ -133,6 +135,9 @@ impl fmt::Display for Invalid {
             Invalid::LabelSize => write!(f, "label image of zero width or height"),
             Invalid::ArrayLength(name) => write!(f, "the length of `{name}` overflows the address space"),
             Invalid::Flag(name) => write!(f, "`{name}` must be 0 or 1"),
+            Invalid::Pose(name) => {
+                write!(f, "`{name}` is no pose: its quaternion must be non-zero and finite, its translation finite")
+            }
         }
     }
 }

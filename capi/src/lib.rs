@@ -41,6 +41,7 @@ pub mod localizer;
 pub mod map;
 pub mod query;
 pub mod result;
+pub mod tracker;
 pub mod version;
 
 // The ABI at the crate root. (When the tests include these sources as a module, what they
@@ -59,5 +60,10 @@ pub use map::{semloc_map, semloc_map_free, semloc_map_get_info, semloc_map_info,
 pub use query::{semloc_prior, semloc_query};
 #[allow(unused_imports)]
 pub use result::{semloc_candidate, semloc_format_pose, semloc_pose, semloc_result};
+#[allow(unused_imports)]
+pub use tracker::{
+    semloc_prior_source, semloc_track, semloc_track_info, semloc_tracker, semloc_tracker_free, semloc_tracker_new,
+    semloc_tracker_options, semloc_tracker_options_default, semloc_tracker_reset,
+};
 #[allow(unused_imports)]
 pub use version::{SEMLOC_ABI_VERSION, semloc_abi_version, semloc_version};

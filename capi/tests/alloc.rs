@@ -1,4 +1,4 @@
-//! `semloc_localize` allocates nothing, at 1 and 2 threads: with label images read in
+//! `semloc_localize` and `semloc_track` allocate nothing, at 1 and 2 threads: with label images read in
 //! place and copied from a padded stride, with priors, with the candidates written out,
 //! and on the error path (a refused query sets the thread's last error without
 //! allocating, and reading it back allocates nothing either). A counting global allocator
@@ -10,7 +10,7 @@ mod common;
 use common::capi as c;
 use common::capi::error::semloc_status;
 use common::capi::result::semloc_candidate;
-use common::{CQuery, LocalizerHandle, MapHandle, default_config, position_prior, tiny};
+use common::{CQuery, LocalizerHandle, MapHandle, TrackerHandle, default_config, position_prior, tiny, tiny_odometry};
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 use std::alloc::System;
 
@@ -53,6 +53,12 @@ fn localize_through_the_c_abi_does_not_allocate() {
         config.threads = threads;
         localizers.push((threads, LocalizerHandle::new(&map, &config).unwrap()));
     }
+    let mut trackers = Vec::new();
+    for threads in [1, 2] {
+        let mut config = default_config();
+        config.threads = threads;
+        trackers.push((threads, TrackerHandle::new(&map, &config, None).unwrap()));
+    }
     let mut candidates = vec![semloc_candidate::default(); 16];
     let mut message = [0u8; 256];
     for (threads, localizer) in &mut localizers {
@@ -81,5 +87,38 @@ fn localize_through_the_c_abi_does_not_allocate() {
         assert_eq!(stats.allocations, 0, "{threads} threads: {stats:?}");
         assert_eq!(stats.reallocations, 0, "{threads} threads: {stats:?}");
         assert!(localized > 0, "{threads} threads localized nothing");
+    }
+
+    // A drive: the queries in order with their odometry steps (packed labels; every fourth
+    // with its prior, as a GNSS fix), then a refused frame and a reset.
+    let odometry = tiny_odometry();
+    let drive: Vec<_> = (0..tiny.queries.len())
+        .map(|i| (if i % 4 == 0 { c_queries[3 * i + 2] } else { c_queries[3 * i] }, odometry[i]))
+        .collect();
+    for (threads, tracker) in &mut trackers {
+        let mut run = |tracker: &mut TrackerHandle| {
+            let mut localized = 0;
+            for (q, step) in &drive {
+                localized += tracker.track(q, step.as_ref(), &mut candidates).unwrap().0.has_pose as usize;
+            }
+            let mut out = c::result::semloc_result::empty(candidates.as_mut_ptr(), candidates.len());
+            // SAFETY: a live handle, a query of live buffers, NULL odometry and info, a
+            // writable result.
+            let status =
+                unsafe { c::semloc_track(tracker.ptr(), &refused, std::ptr::null(), &mut out, std::ptr::null_mut()) };
+            assert_eq!(status, semloc_status::SEMLOC_QUERY);
+            tracker.reset();
+            localized
+        };
+        run(tracker);
+        let region = Region::new(GLOBAL);
+        let mut localized = 0;
+        for _ in 0..4 {
+            localized += run(tracker);
+        }
+        let stats = region.change();
+        assert_eq!(stats.allocations, 0, "tracker, {threads} threads: {stats:?}");
+        assert_eq!(stats.reallocations, 0, "tracker, {threads} threads: {stats:?}");
+        assert!(localized > 0, "tracker, {threads} threads localized nothing");
     }
 }

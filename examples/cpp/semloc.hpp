@@ -267,4 +267,61 @@ class Localizer {
     semloc_result result_{};
 };
 
+/// A tracker over a map: one drive's frames in order, the last accepted pose carried by
+/// the odometry as the next frame's prior (semloc_track). Use it from one thread at a time.
+class Tracker {
+   public:
+    /// Builds a tracker (a localizer of its own); keeps up to `max_candidates` candidates.
+    explicit Tracker(const Map &map, const semloc_config &config = default_config(),
+                     const semloc_tracker_options &options = semloc_tracker_options_default(),
+                     std::size_t max_candidates = 16)
+        : candidates_(max_candidates) {
+        check(semloc_tracker_new(map.get(), &config, &options, &tracker_));
+    }
+    Tracker(Tracker &&other) noexcept
+        : tracker_(std::exchange(other.tracker_, nullptr)),
+          candidates_(std::move(other.candidates_)),
+          result_(other.result_),
+          info_(other.info_) {}
+    Tracker &operator=(Tracker &&other) noexcept {
+        std::swap(tracker_, other.tracker_);
+        std::swap(candidates_, other.candidates_);
+        std::swap(result_, other.result_);
+        std::swap(info_, other.info_);
+        return *this;
+    }
+    Tracker(const Tracker &) = delete;
+    Tracker &operator=(const Tracker &) = delete;
+    ~Tracker() { semloc_tracker_free(tracker_); }
+
+    /// Localizes the next frame. `odometry`: the camera's motion since the previous frame
+    /// (x_this = R * x_previous + t), nullptr at a drive's first frame or after a gap;
+    /// `query.prior`: the frame's GNSS fix, or nullptr. Does not allocate when the call
+    /// succeeds; a refused frame gives the Error and leaves the tracker as it was.
+    Expected<Localization> track(const Query &query, const semloc_pose *odometry) {
+        const semloc_query q = query.to_c();
+        result_ = semloc_result{};
+        result_.candidates = candidates_.data();
+        result_.candidates_capacity = candidates_.size();
+        semloc_status status = semloc_track(tracker_, &q, odometry, &result_, &info_);
+        if (status != SEMLOC_OK) return Error(status, last_error());
+        return Localization(&result_);
+    }
+
+    /// What the last track() did: the prior's source, the prediction, the failures in a row.
+    const semloc_track_info &info() const noexcept { return info_; }
+
+    /// Forgets the drive.
+    void reset() { check(semloc_tracker_reset(tracker_)); }
+
+    /// The C handle.
+    semloc_tracker *get() noexcept { return tracker_; }
+
+   private:
+    semloc_tracker *tracker_ = nullptr;
+    std::vector<semloc_candidate> candidates_;
+    semloc_result result_{};
+    semloc_track_info info_{};
+};
+
 }  // namespace semloc

@@ -17,7 +17,8 @@ use capi::error::semloc_status;
 use capi::localizer::semloc_localizer;
 use capi::map::semloc_map;
 use capi::query::{semloc_prior, semloc_query};
-use capi::result::{semloc_candidate, semloc_result};
+use capi::result::{semloc_candidate, semloc_pose, semloc_result};
+use capi::tracker::{semloc_track_info, semloc_tracker, semloc_tracker_options};
 use map_tools::localize::{LoadedQuery, QuerySources, load_queries};
 use map_tools::synth::{Size, SynthConfig, generate_and_write};
 use runtime::map::Map;
@@ -157,6 +158,77 @@ impl Drop for LocalizerHandle {
         // SAFETY: a live handle, freed once.
         unsafe { capi::semloc_localizer_free(self.0) };
     }
+}
+
+/// A tracker handle, freed on drop; `&mut self` keeps it on one thread at a time.
+pub struct TrackerHandle(*mut semloc_tracker);
+
+// SAFETY: as for `LocalizerHandle`.
+unsafe impl Send for TrackerHandle {}
+
+impl TrackerHandle {
+    /// `semloc_tracker_new(map, config, options)` (`options` None: NULL, the defaults).
+    pub fn new(
+        map: &MapHandle,
+        config: &semloc_config,
+        options: Option<&semloc_tracker_options>,
+    ) -> Result<Self, Failed> {
+        let options = options.map_or(std::ptr::null(), |o| o as *const semloc_tracker_options);
+        let mut tracker = std::ptr::null_mut();
+        // SAFETY: a live map handle, a config, NULL or options, a writable out pointer.
+        check(unsafe { capi::semloc_tracker_new(map.ptr(), config, options, &mut tracker) })?;
+        assert!(!tracker.is_null());
+        Ok(Self(tracker))
+    }
+
+    /// The handle.
+    pub fn ptr(&mut self) -> *mut semloc_tracker {
+        self.0
+    }
+
+    /// `semloc_track`, the candidates into `candidates`.
+    pub fn track(
+        &mut self,
+        query: &semloc_query,
+        odometry: Option<&semloc_pose>,
+        candidates: &mut [semloc_candidate],
+    ) -> Result<(semloc_result, semloc_track_info), Failed> {
+        let odometry = odometry.map_or(std::ptr::null(), |o| o as *const semloc_pose);
+        let mut out = semloc_result::empty(candidates.as_mut_ptr(), candidates.len());
+        let mut info = semloc_track_info::default();
+        // SAFETY: a live handle used by this thread only, a query whose buffers live, NULL or
+        // a pose, a result whose candidate buffer is writable for its capacity, an info.
+        check(unsafe { capi::semloc_track(self.0, query, odometry, &mut out, &mut info) })?;
+        Ok((out, info))
+    }
+
+    /// `semloc_tracker_reset`.
+    pub fn reset(&mut self) {
+        // SAFETY: a live handle used by this thread only.
+        check(unsafe { capi::semloc_tracker_reset(self.0) }).expect("reset a live tracker");
+    }
+}
+
+impl Drop for TrackerHandle {
+    fn drop(&mut self) {
+        // SAFETY: a live handle, freed once.
+        unsafe { capi::semloc_tracker_free(self.0) };
+    }
+}
+
+/// The tiny world's drives: per query, in the order of `Tiny::queries`, the odometry step
+/// from the query just before it in that order (None at a drive's first frame), as
+/// `map-tools localize --sequence` chains them.
+pub fn tiny_odometry() -> Vec<Option<semloc_pose>> {
+    let tiny = tiny();
+    let steps = map_tools::localize::priors::odometry_by_target(&tiny.data.join("odometry.txt")).expect("odometry");
+    let names: Vec<&str> = tiny.queries.iter().map(|q| q.name.as_str()).collect();
+    (0..names.len())
+        .map(|i| {
+            let previous = i.checked_sub(1).map(|p| names[p]);
+            steps.get(names[i]).filter(|(from, _)| Some(from.as_str()) == previous).map(|(_, m)| m.into())
+        })
+        .collect()
 }
 
 /// The default configuration, through `semloc_config_default`.
