@@ -5,7 +5,14 @@
  * `map-tools localize -o POSES` writes, byte for byte (semloc_format_pose formats the
  * numbers as map-tools does). Summary and errors go to stderr.
  *
- *   localize MAP QUERIES.bin [THREADS]
+ *   localize MAP QUERIES.bin [THREADS] [--odometry ODOMETRY.txt]
+ *
+ * With --odometry, the queries are one drive's frames in order and a tracker localizes
+ * them (semloc_track): the last reported pose, carried by the odometry step to the next
+ * frame, is that frame's prior, as `map-tools localize --sequence --odometry` does. The
+ * file is the synthetic worlds' odometry.txt, `name_from name_to qw qx qy qz tx ty tz` per
+ * line (x_to = R * x_from + t, camera frames); a step counts only from the query just
+ * before its target in the dump.
  *
  * Build (see capi/README.md):
  *   cc -std=c11 -Iinclude examples/c/localize.c target/release/libsemloc.a -lpthread -ldl -lm
@@ -90,6 +97,46 @@ static void read_query(FILE *f, dumped_query *q) {
     q->labels = read_array(f, (size_t)q->label_width * q->label_height, 1);
 }
 
+/* The odometry file's steps. */
+typedef struct {
+    char from[1024], to[1024];
+    semloc_pose motion;
+} odometry_step;
+
+static odometry_step *read_odometry(const char *path, size_t *count) {
+    FILE *f = fopen(path, "r");
+    if (!f) die("cannot open the odometry file");
+    odometry_step *steps = NULL;
+    size_t n = 0, capacity = 0;
+    char line[4096];
+    while (fgets(line, sizeof line, f)) {
+        if (line[0] == '#' || line[strspn(line, " \t\r\n")] == '\0') continue;
+        if (n == capacity) {
+            capacity = capacity ? 2 * capacity : 64;
+            steps = realloc(steps, capacity * sizeof *steps);
+            if (!steps) die("out of memory");
+        }
+        odometry_step *s = &steps[n];
+        double *q = s->motion.quat_wxyz, *t = s->motion.translation;
+        if (sscanf(line, "%1023s %1023s %lf %lf %lf %lf %lf %lf %lf", s->from, s->to, &q[0], &q[1], &q[2], &q[3],
+                   &t[0], &t[1], &t[2]) != 9)
+            die("a line of the odometry file is not `name_from name_to qw qx qy qz tx ty tz`");
+        n++;
+    }
+    fclose(f);
+    *count = n;
+    return steps;
+}
+
+/* The step to `name` from `previous` (NULL: the first frame), or NULL. */
+static const semloc_pose *odometry_to(const odometry_step *steps, size_t count, const char *name,
+                                      const char *previous) {
+    for (size_t i = 0; previous && i < count; i++) {
+        if (strcmp(steps[i].to, name) == 0) return strcmp(steps[i].from, previous) == 0 ? &steps[i].motion : NULL;
+    }
+    return NULL;
+}
+
 static void free_query(dumped_query *q) {
     free(q->name);
     free(q->params);
@@ -101,8 +148,21 @@ static void free_query(dumped_query *q) {
 }
 
 int main(int argc, char **argv) {
-    if (argc < 3 || argc > 4) {
-        fprintf(stderr, "usage: %s MAP QUERIES.bin [THREADS]\n", argv[0]);
+    const char *positional[3] = {NULL, NULL, NULL};
+    const char *odometry_path = NULL;
+    int num_positional = 0;
+    for (int i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--odometry") == 0 && i + 1 < argc) {
+            odometry_path = argv[++i];
+        } else if (num_positional < 3) {
+            positional[num_positional++] = argv[i];
+        } else {
+            num_positional = 0;
+            break;
+        }
+    }
+    if (num_positional < 2) {
+        fprintf(stderr, "usage: %s MAP QUERIES.bin [THREADS] [--odometry ODOMETRY.txt]\n", argv[0]);
         return 2;
     }
     if (!semloc_abi_compatible()) {
@@ -115,24 +175,34 @@ int main(int argc, char **argv) {
 
     /* 1. The map, verified (as map-tools localize does). */
     semloc_map *map = NULL;
-    semloc_status status = semloc_map_open(argv[1], SEMLOC_MAP_VERIFY, &map);
+    semloc_status status = semloc_map_open(positional[0], SEMLOC_MAP_VERIFY, &map);
     if (status != SEMLOC_OK) fail(status, "opening the map");
     semloc_map_info info;
     status = semloc_map_get_info(map, &info);
     if (status != SEMLOC_OK) fail(status, "semloc_map_get_info");
 
-    /* 2. A localizer with the defaults (those of map-tools localize). */
+    /* 2. A localizer with the defaults (those of map-tools localize), or a tracker over one. */
     semloc_config config;
     status = semloc_config_default(&config);
     if (status != SEMLOC_OK) fail(status, "semloc_config_default");
-    if (argc == 4) config.threads = (uint32_t)strtoul(argv[3], NULL, 10);
+    if (positional[2]) config.threads = (uint32_t)strtoul(positional[2], NULL, 10);
     semloc_localizer *localizer = NULL;
-    status = semloc_localizer_new(map, &config, &localizer);
-    if (status != SEMLOC_OK) fail(status, "building the localizer");
-    /* The localizer holds its own reference to the map. */
+    semloc_tracker *tracker = NULL;
+    odometry_step *steps = NULL;
+    size_t num_steps = 0;
+    if (odometry_path) {
+        steps = read_odometry(odometry_path, &num_steps);
+        semloc_tracker_options options = semloc_tracker_options_default();
+        status = semloc_tracker_new(map, &config, &options, &tracker);
+        if (status != SEMLOC_OK) fail(status, "building the tracker");
+    } else {
+        status = semloc_localizer_new(map, &config, &localizer);
+        if (status != SEMLOC_OK) fail(status, "building the localizer");
+    }
+    /* The localizer (or tracker) holds its own reference to the map. */
     semloc_map_free(map);
 
-    FILE *dump = fopen(argv[2], "rb");
+    FILE *dump = fopen(positional[1], "rb");
     if (!dump) die("cannot open the query dump");
     char magic[8];
     if (fread(magic, 1, 8, dump) != 8 || memcmp(magic, "SEMLOCQ1", 8) != 0) die("not a query dump (SEMLOCQ1)");
@@ -143,6 +213,7 @@ int main(int argc, char **argv) {
     /* 3. Localize every query. */
     semloc_candidate candidates[8];
     uint32_t localized = 0;
+    char *previous = NULL; /* the name of the query before this one */
     for (uint32_t i = 0; i < count; i++) {
         dumped_query d;
         read_query(dump, &d);
@@ -172,7 +243,12 @@ int main(int argc, char **argv) {
         static const uint32_t no_candidates[1] = {0};
         if (d.has_candidates && d.num_candidates == 0) q.candidates = no_candidates;
         semloc_result result = {.candidates = candidates, .candidates_capacity = 8};
-        status = semloc_localize(localizer, &q, &result);
+        if (tracker) {
+            const semloc_pose *step = odometry_to(steps, num_steps, d.name, previous);
+            status = semloc_track(tracker, &q, step, &result, NULL);
+        } else {
+            status = semloc_localize(localizer, &q, &result);
+        }
         if (status != SEMLOC_OK) {
             char message[1024];
             semloc_last_error(message, sizeof message);
@@ -184,10 +260,16 @@ int main(int argc, char **argv) {
             printf("%s %s\n", d.name, text);
             localized++;
         }
+        free(previous);
+        previous = d.name;
+        d.name = NULL;
         free_query(&d);
     }
     fclose(dump);
+    free(previous);
+    free(steps);
     semloc_localizer_free(localizer);
+    semloc_tracker_free(tracker);
     fprintf(stderr, "localized %u/%u queries (libsemloc %s)\n", (unsigned)localized, (unsigned)count, semloc_version());
     return 0;
 }
