@@ -54,6 +54,31 @@ impl Default for TrackerOptions {
     }
 }
 
+impl TrackerOptions {
+    /// Checks every value (the tracker takes them as given): the drifts and the minimum
+    /// sigmas non-negative and finite, `max_sigma` positive and finite. The error names the
+    /// field.
+    pub fn check(&self) -> Result<(), &'static str> {
+        let non_negative = |v: f64| v >= 0.0 && v.is_finite();
+        if !non_negative(self.drift_per_distance) {
+            return Err("drift_per_distance must be non-negative and finite");
+        }
+        if !non_negative(self.heading_drift_per_distance) {
+            return Err("heading_drift_per_distance must be non-negative and finite");
+        }
+        if !non_negative(self.min_sigma) {
+            return Err("min_sigma must be non-negative and finite");
+        }
+        if !non_negative(self.min_rotation_sigma) {
+            return Err("min_rotation_sigma must be non-negative and finite");
+        }
+        if !(self.max_sigma > 0.0 && self.max_sigma.is_finite()) {
+            return Err("max_sigma must be positive and finite");
+        }
+        Ok(())
+    }
+}
+
 /// One frame of a drive.
 #[derive(Clone, Copy, Debug)]
 pub struct Frame<'a> {
@@ -195,6 +220,25 @@ impl Carried {
 mod tests {
     use super::*;
     use glam::DQuat;
+
+    #[test]
+    fn options_are_checked_field_by_field() {
+        assert_eq!(TrackerOptions::default().check(), Ok(()));
+        type Change = fn(&mut TrackerOptions);
+        let bad: [(Change, &str); 5] = [
+            (|o| o.drift_per_distance = -1.0, "drift_per_distance"),
+            (|o| o.heading_drift_per_distance = f64::NAN, "heading_drift_per_distance"),
+            (|o| o.min_sigma = f64::INFINITY, "min_sigma"),
+            (|o| o.min_rotation_sigma = -0.1, "min_rotation_sigma"),
+            (|o| o.max_sigma = 0.0, "max_sigma"),
+        ];
+        for (change, field) in bad {
+            let mut o = TrackerOptions::default();
+            change(&mut o);
+            let message = o.check().unwrap_err();
+            assert_eq!(message.split(' ').next(), Some(field), "{message}");
+        }
+    }
 
     #[test]
     fn a_prediction_composes_the_motion_and_grows_with_distance() {

@@ -52,19 +52,8 @@ impl From<TrackerOptions> for semloc_tracker_options {
 }
 
 impl semloc_tracker_options {
-    /// The runtime's options, every value checked (the runtime takes them as given).
+    /// The runtime's options, checked by `TrackerOptions::check`.
     fn runtime_options(&self) -> Result<TrackerOptions, Error> {
-        let bad = |what| Err(Error::Invalid(Invalid::Config(what)));
-        let non_negative = |v: f64| v >= 0.0 && v.is_finite();
-        if !non_negative(self.drift_per_distance) || !non_negative(self.heading_drift_per_distance) {
-            return bad("tracker drifts must be non-negative and finite");
-        }
-        if !non_negative(self.min_sigma) || !non_negative(self.min_rotation_sigma) {
-            return bad("tracker minimum sigmas must be non-negative and finite");
-        }
-        if !(self.max_sigma > 0.0 && self.max_sigma.is_finite()) {
-            return bad("max_sigma must be positive and finite");
-        }
         let mut o = TrackerOptions::default();
         o.drift_per_distance = self.drift_per_distance;
         o.heading_drift_per_distance = self.heading_drift_per_distance;
@@ -72,6 +61,7 @@ impl semloc_tracker_options {
         o.min_rotation_sigma = self.min_rotation_sigma;
         o.max_sigma = self.max_sigma;
         o.max_failures = self.max_failures;
+        o.check().map_err(|what| Error::Invalid(Invalid::Config(what)))?;
         Ok(o)
     }
 }

@@ -152,10 +152,11 @@ fn bad_trackers_options_and_odometry_get_their_status() {
     let config = default_config();
     let defaults = c::semloc_tracker_options_default();
     assert_eq!(defaults, TrackerOptions::default().into());
-    let bad_options: [BadOption; 4] = [
-        (|o| o.drift_per_distance = -0.1, "tracker drifts must be non-negative and finite"),
-        (|o| o.heading_drift_per_distance = f64::NAN, "tracker drifts must be non-negative and finite"),
-        (|o| o.min_sigma = f64::INFINITY, "tracker minimum sigmas must be non-negative and finite"),
+    let bad_options: [BadOption; 5] = [
+        (|o| o.drift_per_distance = -0.1, "drift_per_distance must be non-negative and finite"),
+        (|o| o.heading_drift_per_distance = f64::NAN, "heading_drift_per_distance must be non-negative and finite"),
+        (|o| o.min_sigma = f64::INFINITY, "min_sigma must be non-negative and finite"),
+        (|o| o.min_rotation_sigma = -1.0, "min_rotation_sigma must be non-negative and finite"),
         (|o| o.max_sigma = 0.0, "max_sigma must be positive and finite"),
     ];
     for (change, message) in bad_options {

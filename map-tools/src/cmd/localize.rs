@@ -137,6 +137,26 @@ pub struct Args {
     /// re-initialisation after a run of failures (see `semloc::tracker`).
     #[arg(long, requires = "odometry")]
     pub sequence: bool,
+    /// With --sequence: the odometry's position error per distance travelled (standard
+    /// deviation, a fraction of the distance). Default 0.02 (`TrackerOptions`).
+    #[arg(long, value_name = "F", requires = "sequence")]
+    pub odometry_drift: Option<f64>,
+    /// With --sequence: the odometry's heading error per distance travelled, radians per
+    /// map unit. Default 0.002.
+    #[arg(long, value_name = "RAD", requires = "sequence")]
+    pub odometry_heading_drift: Option<f64>,
+    /// With --sequence: the smallest position standard deviation of a prediction, map
+    /// units. Default 1.
+    #[arg(long, value_name = "SIGMA", requires = "sequence")]
+    pub tracker_min_sigma: Option<f64>,
+    /// With --sequence: a prediction vaguer than this (largest position standard
+    /// deviation, map units) is dropped. Default 60.
+    #[arg(long, value_name = "SIGMA", requires = "sequence")]
+    pub tracker_max_sigma: Option<f64>,
+    /// With --sequence: frames in a row that may fail before the tracker drops its
+    /// prediction. Default 8.
+    #[arg(long, value_name = "N", requires = "sequence")]
+    pub tracker_max_failures: Option<u32>,
     /// Also write the localized poses in WGS84 (`name lat lon height qw qx qy qz`, the
     /// rotation from the geographic frame to the camera), through the map's
     /// geo-registration.
@@ -232,6 +252,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
 /// Localizes every query of `args`, writes the outputs, and returns what happened;
 /// `verbose` prints the summary and shows a progress bar.
 pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
+    // Checked before anything is read or written.
+    let tracker_options = tracker_options(args)?;
     let ds = args.dataset.as_ref().map(DatasetPaths::new);
     let mode: Mode = args.mode.into();
     let sources = query_sources(args, ds.as_ref(), mode)?;
@@ -300,7 +322,7 @@ pub fn execute(args: &Args, verbose: bool) -> Result<BatchReport> {
     let kernel = localizer.kernel();
     if args.sequence {
         let odometry = odometry_by_target(args.odometry.as_deref().context("--sequence needs --odometry FILE")?)?;
-        let mut tracker = Tracker::new(localizer, TrackerOptions::default());
+        let mut tracker = Tracker::new(localizer, tracker_options);
         for (qi, q) in loaded.iter().enumerate() {
             tracker.localizer().set_k(k_of(&q.name));
             tracker.localizer().set_min_confidence(min_confidence_of(&q.name))?;
@@ -417,6 +439,30 @@ fn write_outputs<D: AsRef<[u8]>>(args: &Args, map: &Map<D>, report: &BatchReport
 }
 
 /// What `localize` prints when it is done.
+/// The tracker's options: the defaults, with the flags given.
+fn tracker_options(args: &Args) -> Result<TrackerOptions> {
+    let mut o = TrackerOptions::default();
+    o.drift_per_distance = args.odometry_drift.unwrap_or(o.drift_per_distance);
+    o.heading_drift_per_distance = args.odometry_heading_drift.unwrap_or(o.heading_drift_per_distance);
+    o.min_sigma = args.tracker_min_sigma.unwrap_or(o.min_sigma);
+    o.max_sigma = args.tracker_max_sigma.unwrap_or(o.max_sigma);
+    o.max_failures = args.tracker_max_failures.unwrap_or(o.max_failures);
+    o.check().map_err(|what| {
+        // The runtime names the field; the user gave the flag.
+        let flag = [
+            ("drift_per_distance", "--odometry-drift"),
+            ("heading_drift_per_distance", "--odometry-heading-drift"),
+            ("min_sigma", "--tracker-min-sigma"),
+            ("max_sigma", "--tracker-max-sigma"),
+        ]
+        .into_iter()
+        .find(|(field, _)| what.split(' ').next() == Some(*field))
+        .map_or("--sequence", |(_, flag)| flag);
+        anyhow::anyhow!("{flag}: {what}")
+    })?;
+    Ok(o)
+}
+
 fn print_summary(args: &Args, mode: Mode, kernel: semloc::matching::Kernel, report: &BatchReport) {
     let pct = |p| report.latency_ms(p);
     println!(
