@@ -157,8 +157,9 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Tracker<D, M> {
     /// the tracker as it was.
     pub fn track(&mut self, frame: &Frame<'_>) -> Result<Tracked, QueryError> {
         // Without odometry (a gap in the drive) the carried pose belongs to a frame this one
-        // cannot be chained to: no prediction, and nothing is carried past this frame. A
-        // refused query changes nothing.
+        // cannot be chained to: no prediction, and unless this frame is reported nothing is
+        // carried to the next (the failure branch below keeps only a prediction). The state
+        // changes only after the localizer has answered, so a refused query changes nothing.
         let predicted = match (self.carried, frame.odometry) {
             (Some(carried), Some(motion)) => predict(&self.options, &carried, &motion),
             _ => None,

@@ -366,11 +366,12 @@ pub const DEFAULT_CONFIDENCE: ConfidenceModel = ConfidenceModel {
     },
 };
 
-/// How priors are used.
+/// How priors are used (`k`, `m` and `m_c` as in the [`crate::pipeline::prior`] module
+/// docs).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[non_exhaustive]
 pub struct PriorOptions {
-    /// Gate width in standard deviations (`k` in the module docs). Default 4: a correct
+    /// Gate width in standard deviations (`k`). Default 4: a correct
     /// fix with Gaussian error falls outside it with probability below 0.3 % (chi-square,
     /// 3 degrees of freedom), and the margins below widen it further.
     pub gate_sigmas: f64,
