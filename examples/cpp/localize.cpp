@@ -1,9 +1,11 @@
 // localize.cpp: the C++ wrapper (semloc.hpp) end to end, doing what examples/c/localize.c
 // does: open a map, read the queries `map-tools export-queries` dumped for it, localize
 // every one, print `name qw qx qy qz tx ty tz` for each localized query, in query order,
-// byte for byte as `map-tools localize -o POSES` writes them.
+// byte for byte as `map-tools localize -o POSES` writes them. With --odometry, the queries
+// are one drive tracked by a semloc::Tracker, as `map-tools localize --sequence` does (the
+// file: `name_from name_to qw qx qy qz tx ty tz` per line, x_to = R * x_from + t).
 //
-//   localize MAP QUERIES.bin [THREADS]
+//   localize MAP QUERIES.bin [THREADS] [--odometry ODOMETRY.txt]
 //
 // Build (see capi/README.md):
 //   c++ -std=c++17 -Iinclude -Iexamples/cpp examples/cpp/localize.cpp
@@ -13,7 +15,11 @@
 #include <cstring>
 #include <fstream>
 #include <iostream>
+#include <map>
+#include <optional>
+#include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "semloc.hpp"
@@ -86,11 +92,40 @@ class Dump {
     std::ifstream in_;
 };
 
+// The odometry file's steps, by the frame they lead to: (from, motion).
+std::map<std::string, std::pair<std::string, semloc_pose>> read_odometry(const std::string &path) {
+    std::ifstream in(path);
+    if (!in) throw std::runtime_error("cannot open " + path);
+    std::map<std::string, std::pair<std::string, semloc_pose>> steps;
+    std::string line;
+    while (std::getline(in, line)) {
+        if (line.empty() || line[0] == '#' || line.find_first_not_of(" \t\r") == std::string::npos) continue;
+        std::istringstream fields(line);
+        std::string from, to;
+        semloc_pose motion{};
+        fields >> from >> to;
+        for (double &v : motion.quat_wxyz) fields >> v;
+        for (double &v : motion.translation) fields >> v;
+        if (!fields) throw std::runtime_error(path + ": a line is not `name_from name_to qw qx qy qz tx ty tz`");
+        steps[to] = {from, motion};
+    }
+    return steps;
+}
+
 }  // namespace
 
 int main(int argc, char **argv) {
-    if (argc < 3 || argc > 4) {
-        std::cerr << "usage: " << argv[0] << " MAP QUERIES.bin [THREADS]\n";
+    std::vector<std::string> positional;
+    std::optional<std::string> odometry_path;
+    for (int i = 1; i < argc; i++) {
+        if (std::strcmp(argv[i], "--odometry") == 0 && i + 1 < argc) {
+            odometry_path = argv[++i];
+        } else {
+            positional.emplace_back(argv[i]);
+        }
+    }
+    if (positional.size() < 2 || positional.size() > 3) {
+        std::cerr << "usage: " << argv[0] << " MAP QUERIES.bin [THREADS] [--odometry ODOMETRY.txt]\n";
         return 2;
     }
     const std::uint16_t probe = 1;
@@ -100,17 +135,29 @@ int main(int argc, char **argv) {
     }
     try {
         semloc::check_abi();
-        semloc::Map map(argv[1], /*verify=*/true);
+        semloc::Map map(positional[0], /*verify=*/true);
         const semloc_map_info info = map.info();
         semloc_config config = semloc::default_config();
-        if (argc == 4) config.threads = static_cast<std::uint32_t>(std::strtoul(argv[3], nullptr, 10));
-        semloc::Localizer localizer(map, config, 8);
+        if (positional.size() == 3) {
+            config.threads = static_cast<std::uint32_t>(std::strtoul(positional[2].c_str(), nullptr, 10));
+        }
+        // Frame by frame, or a drive through the tracker.
+        std::optional<semloc::Localizer> localizer;
+        std::optional<semloc::Tracker> tracker;
+        std::map<std::string, std::pair<std::string, semloc_pose>> odometry;
+        if (odometry_path) {
+            odometry = read_odometry(*odometry_path);
+            tracker.emplace(map, config, semloc_tracker_options_default(), 8);
+        } else {
+            localizer.emplace(map, config, 8);
+        }
 
-        Dump dump(argv[2]);
+        Dump dump(positional[1]);
         if (dump.descriptor_kind != info.descriptor_kind || dump.descriptor_dim != info.descriptor_dim) {
             throw std::runtime_error("the dump was exported for another map");
         }
         std::uint32_t localized = 0;
+        std::string previous;  // the query before this one ("" before the first)
         for (std::uint32_t i = 0; i < dump.count; i++) {
             const DumpedQuery d = dump.next();
             semloc::Query query;
@@ -121,7 +168,13 @@ int main(int argc, char **argv) {
             query.has_candidates = d.has_candidates;
             query.candidates = d.candidates;
             query.labels = {d.labels, d.label_width, d.label_height, d.label_width};
-            const semloc::Expected<semloc::Localization> result = localizer.localize(query);
+            const semloc_pose *step = nullptr;
+            // A step counts only from the query just before its target.
+            auto found = odometry.find(d.name);
+            if (found != odometry.end() && i > 0 && found->second.first == previous) step = &found->second.second;
+            previous = d.name;
+            const semloc::Expected<semloc::Localization> result =
+                tracker ? tracker->track(query, step) : localizer->localize(query);
             if (!result) {
                 std::cerr << d.name << ": " << result.error().what() << " (" << result.error().status_name() << ")\n";
             } else if (result->localized()) {
