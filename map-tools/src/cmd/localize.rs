@@ -438,7 +438,6 @@ fn write_outputs<D: AsRef<[u8]>>(args: &Args, map: &Map<D>, report: &BatchReport
     Ok(())
 }
 
-/// What `localize` prints when it is done.
 /// The tracker's options: the defaults, with the flags given.
 fn tracker_options(args: &Args) -> Result<TrackerOptions> {
     let mut o = TrackerOptions::default();
@@ -463,6 +462,7 @@ fn tracker_options(args: &Args) -> Result<TrackerOptions> {
     Ok(o)
 }
 
+/// What `localize` prints when it is done.
 fn print_summary(args: &Args, mode: Mode, kernel: semloc::matching::Kernel, report: &BatchReport) {
     let pct = |p| report.latency_ms(p);
     println!(
