@@ -54,26 +54,38 @@ impl Default for TrackerOptions {
     }
 }
 
+/// A tracker option out of its range ([`TrackerOptions::check`]); prints as
+/// `"drift_per_distance must be non-negative and finite"`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BadTrackerOption {
+    /// The field, as [`TrackerOptions`] names it.
+    pub field: &'static str,
+    /// What it must be.
+    pub requirement: &'static str,
+}
+
+impl std::fmt::Display for BadTrackerOption {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} {}", self.field, self.requirement)
+    }
+}
+
 impl TrackerOptions {
     /// Checks every value (the tracker takes them as given): the drifts and the minimum
-    /// sigmas non-negative and finite, `max_sigma` positive and finite. The error names the
-    /// field.
-    pub fn check(&self) -> Result<(), &'static str> {
-        let non_negative = |v: f64| v >= 0.0 && v.is_finite();
-        if !non_negative(self.drift_per_distance) {
-            return Err("drift_per_distance must be non-negative and finite");
-        }
-        if !non_negative(self.heading_drift_per_distance) {
-            return Err("heading_drift_per_distance must be non-negative and finite");
-        }
-        if !non_negative(self.min_sigma) {
-            return Err("min_sigma must be non-negative and finite");
-        }
-        if !non_negative(self.min_rotation_sigma) {
-            return Err("min_rotation_sigma must be non-negative and finite");
+    /// sigmas non-negative and finite, `max_sigma` positive and finite.
+    pub fn check(&self) -> Result<(), BadTrackerOption> {
+        const NON_NEGATIVE: &str = "must be non-negative and finite";
+        let non_negative = [
+            ("drift_per_distance", self.drift_per_distance),
+            ("heading_drift_per_distance", self.heading_drift_per_distance),
+            ("min_sigma", self.min_sigma),
+            ("min_rotation_sigma", self.min_rotation_sigma),
+        ];
+        if let Some((field, _)) = non_negative.into_iter().find(|(_, v)| !(*v >= 0.0 && v.is_finite())) {
+            return Err(BadTrackerOption { field, requirement: NON_NEGATIVE });
         }
         if !(self.max_sigma > 0.0 && self.max_sigma.is_finite()) {
-            return Err("max_sigma must be positive and finite");
+            return Err(BadTrackerOption { field: "max_sigma", requirement: "must be positive and finite" });
         }
         Ok(())
     }
@@ -236,8 +248,8 @@ mod tests {
         for (change, field) in bad {
             let mut o = TrackerOptions::default();
             change(&mut o);
-            let message = o.check().unwrap_err();
-            assert_eq!(message.split(' ').next(), Some(field), "{message}");
+            let bad = o.check().unwrap_err();
+            assert_eq!(bad.field, field, "{bad}");
         }
     }
 

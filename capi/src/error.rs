@@ -4,6 +4,7 @@ use std::ffi::{CStr, c_char};
 use std::fmt;
 
 use runtime::geometry::CameraError;
+use runtime::tracker::BadTrackerOption;
 use runtime::{MapError, QueryError, SetupError};
 
 /// What a call did. The values are stable: new statuses get new values, none is reused.
@@ -105,6 +106,8 @@ pub enum Invalid {
     CameraModel(u32),
     /// A configuration value out of its range.
     Config(&'static str),
+    /// A tracker option out of its range.
+    TrackerOption(BadTrackerOption),
     /// The label image's stride is shorter than its width.
     LabelStride {
         /// Bytes per row given.
@@ -129,6 +132,7 @@ impl fmt::Display for Invalid {
             Invalid::Mode(mode) => write!(f, "unknown mode {mode} (SEMLOC_MODE_SEMANTIC, _PLAIN or _RETRIEVAL)"),
             Invalid::CameraModel(id) => write!(f, "unknown camera model id {id} (COLMAP ids 0 to 11)"),
             Invalid::Config(what) => write!(f, "invalid configuration: {what}"),
+            Invalid::TrackerOption(bad) => write!(f, "invalid configuration: {bad}"),
             Invalid::LabelStride { stride, width } => {
                 write!(f, "label image stride {stride} is shorter than its width {width}")
             }

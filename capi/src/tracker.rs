@@ -61,7 +61,7 @@ impl semloc_tracker_options {
         o.min_rotation_sigma = self.min_rotation_sigma;
         o.max_sigma = self.max_sigma;
         o.max_failures = self.max_failures;
-        o.check().map_err(|what| Error::Invalid(Invalid::Config(what)))?;
+        o.check().map_err(Invalid::TrackerOption)?;
         Ok(o)
     }
 }

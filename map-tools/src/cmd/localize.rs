@@ -446,18 +446,16 @@ fn tracker_options(args: &Args) -> Result<TrackerOptions> {
     o.min_sigma = args.tracker_min_sigma.unwrap_or(o.min_sigma);
     o.max_sigma = args.tracker_max_sigma.unwrap_or(o.max_sigma);
     o.max_failures = args.tracker_max_failures.unwrap_or(o.max_failures);
-    o.check().map_err(|what| {
+    o.check().map_err(|bad| {
         // The runtime names the field; the user gave the flag.
-        let flag = [
-            ("drift_per_distance", "--odometry-drift"),
-            ("heading_drift_per_distance", "--odometry-heading-drift"),
-            ("min_sigma", "--tracker-min-sigma"),
-            ("max_sigma", "--tracker-max-sigma"),
-        ]
-        .into_iter()
-        .find(|(field, _)| what.split(' ').next() == Some(*field))
-        .map_or("--sequence", |(_, flag)| flag);
-        anyhow::anyhow!("{flag}: {what}")
+        let flag = match bad.field {
+            "drift_per_distance" => "--odometry-drift",
+            "heading_drift_per_distance" => "--odometry-heading-drift",
+            "min_sigma" => "--tracker-min-sigma",
+            "max_sigma" => "--tracker-max-sigma",
+            _ => "--sequence",
+        };
+        anyhow::anyhow!("{flag}: {bad}")
     })?;
     Ok(o)
 }
