@@ -1,9 +1,9 @@
 //! `map-tools bench` on the tiny generated world: the JSON report has every documented
 //! key, and the p99 gate fails against a doctored baseline. No timing is asserted.
 
-use std::path::Path;
-use std::process::Command;
+mod common;
 
+use common::{map_tools, map_tools_ok, path};
 use serde_json::Value;
 
 const STAGES: [&str; 12] = [
@@ -21,26 +21,14 @@ const STAGES: [&str; 12] = [
     "end_to_end",
 ];
 
-fn map_tools(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_map-tools")).args(args).output().expect("running map-tools");
-    if !out.status.success() && args[0] != "bench" {
-        panic!("map-tools {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    }
-    out
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().expect("utf-8 temp path")
-}
-
 #[test]
 fn bench_reports_every_key_and_gates_on_p99() {
     let dir = tempfile::tempdir().unwrap();
     let dataset = dir.path().join("tiny");
     let map = dir.path().join("tiny.semloc");
     let report_path = dir.path().join("report.json");
-    map_tools(&["synth", "--size", "tiny", "--seed", "3", "-o", path(&dataset)]);
-    map_tools(&["pack", "--dataset", path(&dataset), "-o", path(&map)]);
+    map_tools_ok(&["synth", "--size", "tiny", "--seed", "3", "-o", path(&dataset)]);
+    map_tools_ok(&["pack", "--dataset", path(&dataset), "-o", path(&map)]);
 
     let out = map_tools(&[
         "bench",

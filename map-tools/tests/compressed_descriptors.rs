@@ -5,26 +5,18 @@
 //! the codes equals the exact descriptors' within one query per condition. The flag is a
 //! contract: a map whose flag and section disagree is refused. No timing is asserted.
 
-use std::path::Path;
-use std::process::Command;
+mod common;
 
+use std::path::Path;
+
+use common::{map_tools_ok, path};
 use semloc::map::{DescriptorKind, Map, SectionKind};
 use serde_json::Value;
-
-fn map_tools(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_map-tools")).args(args).output().expect("running map-tools");
-    assert!(out.status.success(), "map-tools {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    out
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().expect("utf-8 temp path")
-}
 
 /// `condition -> [within 0.25 m, 0.5 m, 5 m]` counts of `localize` on `map`.
 fn accuracy(dir: &Path, dataset: &Path, map: &Path, name: &str) -> Vec<(String, [i64; 3])> {
     let poses = dir.join(format!("poses_{name}.txt"));
-    map_tools(&[
+    map_tools_ok(&[
         "localize",
         "--map",
         path(map),
@@ -35,7 +27,7 @@ fn accuracy(dir: &Path, dataset: &Path, map: &Path, name: &str) -> Vec<(String, 
         "-o",
         path(&poses),
     ]);
-    let out = map_tools(&[
+    let out = map_tools_ok(&[
         "eval",
         "--poses",
         path(&poses),
@@ -62,9 +54,9 @@ fn accuracy(dir: &Path, dataset: &Path, map: &Path, name: &str) -> Vec<(String, 
 fn projected_codes_localize_like_the_exact_descriptors() {
     let dir = tempfile::tempdir().unwrap();
     let dataset = dir.path().join("tiny");
-    map_tools(&["synth", "--size", "tiny", "--seed", "5", "-o", path(&dataset)]);
+    map_tools_ok(&["synth", "--size", "tiny", "--seed", "5", "-o", path(&dataset)]);
     let exact = dir.path().join("f16.semloc");
-    map_tools(&["pack", "--dataset", path(&dataset), "-o", path(&exact)]);
+    map_tools_ok(&["pack", "--dataset", path(&dataset), "-o", path(&exact)]);
     let reference = accuracy(dir.path(), &dataset, &exact, "f16");
     let exact_map = Map::open(&exact).unwrap();
     assert!(!exact_map.meta().descriptors_projected());
@@ -77,7 +69,7 @@ fn projected_codes_localize_like_the_exact_descriptors() {
     ];
     for (encoding, kind, row_bytes, dim) in encodings {
         let file = dir.path().join(format!("{encoding}.semloc"));
-        let out = map_tools(&["pack", "--dataset", path(&dataset), "--descriptors", encoding, "-o", path(&file)]);
+        let out = map_tools_ok(&["pack", "--dataset", path(&dataset), "--descriptors", encoding, "-o", path(&file)]);
         let printed = String::from_utf8_lossy(&out.stdout);
         assert!(printed.contains("code recall"), "{encoding}: pack reports the recall:\n{printed}");
 

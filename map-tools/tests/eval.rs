@@ -4,27 +4,11 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Output};
 
+use common::{map_tools, stderr, stdout};
 use map_tools::export::text::write_poses;
 use map_tools::import::text::{read_poses, read_queries_with_intrinsics};
 use semloc::geometry::CameraModelId;
-
-fn map_tools() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_map-tools"))
-}
-
-fn run(args: &[&str]) -> Output {
-    map_tools().args(args).output().expect("the map-tools binary runs")
-}
-
-fn stdout(output: &Output) -> String {
-    String::from_utf8_lossy(&output.stdout).into_owned()
-}
-
-fn stderr(output: &Output) -> String {
-    String::from_utf8_lossy(&output.stderr).into_owned()
-}
 
 fn write(dir: &Path, name: &str, text: &str) -> String {
     let path = dir.join(name);
@@ -68,8 +52,19 @@ fn table_has_the_right_numbers() {
     let gt = write(dir.path(), "gt_poses.txt", GT);
     let conditions = write(dir.path(), "conditions.txt", CONDITIONS);
     let est = write(dir.path(), "ours.txt", ESTIMATES);
-    let output =
-        run(&["eval", "--poses", &est, "--poses", &gt, "--name", "semantic", "--gt", &gt, "--conditions", &conditions]);
+    let output = map_tools(&[
+        "eval",
+        "--poses",
+        &est,
+        "--poses",
+        &gt,
+        "--name",
+        "semantic",
+        "--gt",
+        &gt,
+        "--conditions",
+        &conditions,
+    ]);
     assert!(output.status.success(), "{}", stderr(&output));
     let text = stdout(&output);
     let lines: Vec<&str> = text.lines().collect();
@@ -106,7 +101,7 @@ fn out_writes_all_four_files_and_the_png_decodes() {
     let est = write(dir.path(), "ours.txt", ESTIMATES);
     let out = dir.path().join("report");
     let output =
-        run(&["eval", "--poses", &est, "--gt", &gt, "--conditions", &conditions, "--out", out.to_str().unwrap()]);
+        map_tools(&["eval", "--poses", &est, "--gt", &gt, "--conditions", &conditions, "--out", out.to_str().unwrap()]);
     assert!(output.status.success(), "{}", stderr(&output));
 
     let md = std::fs::read_to_string(out.join("table.md")).unwrap();
@@ -142,7 +137,7 @@ fn json_and_missing_queries() {
     let gt = write(dir.path(), "gt_poses.txt", GT);
     // Only two of six given, both exact: 33.3 % everywhere, medians infinite (null).
     let est = write(dir.path(), "sparse.txt", "s1.jpg 1 0 0 0 0 0 0\nn2.jpg 1 0 0 0 0 30 0\n");
-    let output = run(&["eval", "--poses", &est, "--gt", &gt, "--json"]);
+    let output = map_tools(&["eval", "--poses", &est, "--gt", &gt, "--json"]);
     assert!(output.status.success(), "{}", stderr(&output));
     let json: serde_json::Value = serde_json::from_str(&stdout(&output)).expect("stdout is one JSON object");
     let method = &json["methods"][0];
@@ -157,7 +152,7 @@ fn json_and_missing_queries() {
 
     // An empty poses file: everything failed.
     let empty = write(dir.path(), "empty.txt", "# nothing localized\n");
-    let output = run(&["eval", "--poses", &empty, "--gt", &gt]);
+    let output = map_tools(&["eval", "--poses", &empty, "--gt", &gt]);
     assert!(output.status.success());
     assert!(stdout(&output).lines().nth(2).unwrap().ends_with("0.0/0.0/0.0"), "{}", stdout(&output));
     assert!(stdout(&output).contains("median error inf m, inf deg; 6 of 6 queries not localized"));
@@ -168,30 +163,30 @@ fn malformed_lines_fail_naming_file_and_line() {
     let dir = tempfile::tempdir().unwrap();
     let gt = write(dir.path(), "gt_poses.txt", "a 1 0 0 0 0 0 0\n# comment\nb 1 0 0 0 0 0\n");
     let est = write(dir.path(), "est.txt", "a 1 0 0 0 0 0 0\n");
-    let output = run(&["eval", "--poses", &est, "--gt", &gt]);
+    let output = map_tools(&["eval", "--poses", &est, "--gt", &gt]);
     assert!(!output.status.success());
     assert!(stderr(&output).contains("gt_poses.txt:3: expected 8 fields, got 7"), "{}", stderr(&output));
 
     let good_gt = write(dir.path(), "good.txt", "a 1 0 0 0 0 0 0\n");
     let bad_est = write(dir.path(), "bad.txt", "a 1 0 0 0 0 zero 0\n");
-    let output = run(&["eval", "--poses", &bad_est, "--gt", &good_gt]);
+    let output = map_tools(&["eval", "--poses", &bad_est, "--gt", &good_gt]);
     assert!(!output.status.success());
     assert!(stderr(&output).contains("bad.txt:1: ty: cannot parse \"zero\""), "{}", stderr(&output));
 
     let spaced = write(dir.path(), "spaced.txt", "my photo.jpg 1 0 0 0 0 0 0\n");
-    let output = run(&["eval", "--poses", &spaced, "--gt", &good_gt]);
+    let output = map_tools(&["eval", "--poses", &spaced, "--gt", &good_gt]);
     assert!(!output.status.success());
     assert!(
         stderr(&output).contains("spaced.txt:1: expected 8 fields, got 9 (image names with spaces are not supported")
     );
 
     let conditions = write(dir.path(), "conditions.txt", "a\n");
-    let output = run(&["eval", "--poses", &est, "--gt", &good_gt, "--conditions", &conditions]);
+    let output = map_tools(&["eval", "--poses", &est, "--gt", &good_gt, "--conditions", &conditions]);
     assert!(!output.status.success());
     assert!(stderr(&output).contains("conditions.txt:1: expected 2 fields, got 1"), "{}", stderr(&output));
 
     let missing = dir.path().join("nope.txt");
-    let output = run(&["eval", "--poses", missing.to_str().unwrap(), "--gt", &good_gt]);
+    let output = map_tools(&["eval", "--poses", missing.to_str().unwrap(), "--gt", &good_gt]);
     assert!(!output.status.success());
     assert!(stderr(&output).contains("nope.txt"));
 }
@@ -222,7 +217,8 @@ fn lund_files_parse_and_gt_against_itself_is_perfect() {
     let first_written = std::fs::read_to_string(&copy).unwrap();
     assert_eq!(text.lines().next(), first_written.lines().next(), "lund's first line is reproduced textually");
 
-    let output = run(&["eval", "--poses", gt_path.to_str().unwrap(), "--gt", gt_path.to_str().unwrap(), "--json"]);
+    let output =
+        map_tools(&["eval", "--poses", gt_path.to_str().unwrap(), "--gt", gt_path.to_str().unwrap(), "--json"]);
     assert!(output.status.success(), "{}", stderr(&output));
     let json: serde_json::Value = serde_json::from_str(&stdout(&output)).unwrap();
     let all = &json["methods"][0]["conditions"]["all"];

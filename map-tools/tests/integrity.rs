@@ -6,22 +6,15 @@
 //! pose from few inliers has a wider covariance than one from many. Read from
 //! `localize --stats`.
 
+mod common;
+
 use std::collections::HashMap;
 use std::path::Path;
-use std::process::Command;
 
+use common::{map_tools_ok, path};
 use map_tools::import::text::read_poses;
 use semloc::geometry::Pose;
 use serde_json::Value;
-
-fn map_tools(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_map-tools")).args(args).output().expect("running map-tools");
-    assert!(out.status.success(), "map-tools {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().expect("utf-8 temp path")
-}
 
 /// One query's estimate as `--stats` reports it.
 struct Estimate {
@@ -61,15 +54,15 @@ fn aliased_estimates_with_a_supported_second_mode_are_not_reported_and_the_confi
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("small7");
     let map = dir.path().join("small7.semloc");
-    map_tools(&["synth", "--size", "small", "--seed", "7", "-o", path(&data)]);
-    map_tools(&["pack", "--dataset", path(&data), "-o", path(&map), "--quiet"]);
+    map_tools_ok(&["synth", "--size", "small", "--seed", "7", "-o", path(&data)]);
+    map_tools_ok(&["pack", "--dataset", path(&data), "-o", path(&map), "--quiet"]);
     let truth: HashMap<String, Pose> = read_poses(data.join("gt_poses.txt")).unwrap().into_iter().collect();
 
     let mut all: Vec<(f64, bool)> = Vec::new();
     for mode in ["semantic", "plain"] {
         let stats = dir.path().join(format!("{mode}.jsonl"));
         let poses = dir.path().join(format!("{mode}.txt"));
-        map_tools(&[
+        map_tools_ok(&[
             "localize",
             "--map",
             path(&map),

@@ -4,21 +4,10 @@
 
 mod common;
 
-use std::process::Command;
+use common::map_tools_ok;
 
 /// What the lund tests of this file read.
 const LUND_FILES: &[&str] = &["sfm_db"];
-
-fn map_tools(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_map-tools")).args(args).output().expect("run map-tools");
-    assert!(
-        out.status.success(),
-        "map-tools {args:?} failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
 
 #[test]
 fn plain_localization_is_no_worse_than_pycolmap() {
@@ -26,7 +15,7 @@ fn plain_localization_is_no_worse_than_pycolmap() {
     let tmp = tempfile::tempdir().unwrap();
     let map = tmp.path().join("lund.semloc");
     let db = lund.join("database.db");
-    map_tools(&[
+    map_tools_ok(&[
         "pack",
         "--sfm",
         lund.join("sfm_db").to_str().unwrap(),
@@ -37,7 +26,7 @@ fn plain_localization_is_no_worse_than_pycolmap() {
     ]);
     let poses = tmp.path().join("poses.txt");
     let stats = tmp.path().join("stats.jsonl");
-    map_tools(&[
+    map_tools_ok(&[
         "localize",
         "--map",
         map.to_str().unwrap(),
@@ -54,7 +43,7 @@ fn plain_localization_is_no_worse_than_pycolmap() {
         "--stats",
         stats.to_str().unwrap(),
     ]);
-    let out = map_tools(&[
+    let out = map_tools_ok(&[
         "eval",
         "--poses",
         poses.to_str().unwrap(),

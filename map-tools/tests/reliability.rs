@@ -9,6 +9,7 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+use common::stderr;
 use semloc::map::{ExampleMap, Map, SectionKind};
 
 /// What the lund tests of this file read.
@@ -42,10 +43,6 @@ fn temp_files(dir: &Path) -> Vec<String> {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n.contains(".semloc.tmp"))
         .collect()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 fn assert_failed_cleanly(o: &Output, expect: &str) {

@@ -4,23 +4,13 @@
 //! (`rear/<16-digit timestamp>.jpg`) and pose convention (world-to-camera,
 //! `name qw qx qy qz tx ty tz`), checked against the ground truth.
 
+mod common;
+
 use std::collections::HashMap;
 use std::path::Path;
-use std::process::{Command, Output};
 
+use common::map_tools_ok;
 use semloc::geometry::Pose;
-
-fn run(args: &[&str]) -> Output {
-    let output = Command::new(env!("CARGO_BIN_EXE_map-tools")).args(args).output().unwrap();
-    assert!(
-        output.status.success(),
-        "map-tools {}\n{}\n{}",
-        args.join(" "),
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    output
-}
 
 fn p(path: &Path) -> &str {
     path.to_str().unwrap()
@@ -53,7 +43,7 @@ fn read_poses(path: &Path) -> Vec<(String, Pose)> {
 fn robotcar_layout_packs_localizes_and_submits() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("robotcar");
-    run(&["synth", "--size", "tiny", "--seed", "3", "--layout", "robotcar", "-o", p(&data)]);
+    map_tools_ok(&["synth", "--size", "tiny", "--seed", "3", "--layout", "robotcar", "-o", p(&data)]);
 
     // The dataset's files, in its names and formats.
     for side in ["left", "right", "rear"] {
@@ -83,7 +73,7 @@ fn robotcar_layout_packs_localizes_and_submits() {
     let features = data.join("features.db");
     let global = data.join("global_descriptors.npy");
     let labels = data.join("labels");
-    run(&[
+    map_tools_ok(&[
         "pack",
         "--nvm",
         p(&nvm),
@@ -116,7 +106,7 @@ fn robotcar_layout_packs_localizes_and_submits() {
             "{first}"
         );
         let out = tmp.path().join(format!("poses-{i}.txt"));
-        run(&[
+        map_tools_ok(&[
             "localize",
             "--map",
             p(&map),
@@ -152,7 +142,7 @@ fn robotcar_layout_packs_localizes_and_submits() {
     assert!(close * 10 >= gt.len() * 7, "{close} of {} queries within 0.5 m / 2 deg", gt.len());
 
     // The benchmark's own evaluation path reads it too.
-    let report = run(&[
+    let report = map_tools_ok(&[
         "eval",
         "--poses",
         p(&submission_path),

@@ -7,23 +7,16 @@
 //! on at least `min_inliers` distinct inliers, and that pose is right (within 5 m and
 //! 10 deg). Read from `localize --stats`.
 
+mod common;
+
 use std::collections::HashMap;
 use std::path::Path;
-use std::process::Command;
 
+use common::{map_tools_ok, path};
 use map_tools::import::text::read_poses;
 use semloc::geometry::Pose;
 use semloc::pipeline::integrity::{DISTINCT_DEG, DISTINCT_M};
 use serde_json::Value;
-
-fn map_tools(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_map-tools")).args(args).output().expect("running map-tools");
-    assert!(out.status.success(), "map-tools {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().expect("utf-8 temp path")
-}
 
 /// Each query's statistics line, by name.
 fn stats(file: &Path) -> HashMap<String, Value> {
@@ -45,15 +38,15 @@ fn a_rejected_pose_gives_way_to_its_second_mode_only_when_that_is_accepted() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("small3");
     let map = dir.path().join("small3.semloc");
-    map_tools(&["synth", "--size", "small", "--seed", "3", "-o", path(&data)]);
-    map_tools(&["pack", "--dataset", path(&data), "-o", path(&map), "--quiet"]);
+    map_tools_ok(&["synth", "--size", "small", "--seed", "3", "-o", path(&data)]);
+    map_tools_ok(&["pack", "--dataset", path(&data), "-o", path(&map), "--quiet"]);
     let truth: HashMap<String, Pose> = read_poses(data.join("gt_poses.txt")).unwrap().into_iter().collect();
     let run = |name: &str, extra: &[&str]| {
         let file = dir.path().join(format!("{name}.jsonl"));
         let mut args = vec!["localize", "--map", path(&map), "--dataset", path(&data), "--night-k", "50"];
         args.extend_from_slice(&["-o", "/dev/null", "--stats", path(&file)]);
         args.extend_from_slice(extra);
-        map_tools(&args);
+        map_tools_ok(&args);
         stats(&file)
     };
     let min_inliers = semloc::LocalizerConfig::default().min_inliers;

@@ -3,16 +3,10 @@
 //! other values change what the tracker does, and a bad value is refused with its flag
 //! named before any output is written.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn map_tools(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_map-tools")).args(args).output().expect("running map-tools")
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().expect("utf-8 temp path")
-}
+use common::{map_tools, path};
+use std::process::Output;
 
 #[test]
 fn the_trackers_flags_apply_and_bad_values_are_refused() {

@@ -5,20 +5,15 @@
 //! its prior from `--prior-min-confidence`; a threshold outside [0, 1] or a night
 //! threshold without conditions is refused with the flag named. Read from `--stats`.
 
+mod common;
+
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
+use common::{map_tools, path};
 use semloc::pipeline::config::{DEFAULT_DAY_MIN_CONFIDENCE, DEFAULT_MIN_CONFIDENCE, DEFAULT_NIGHT_MIN_CONFIDENCE};
 use serde_json::Value;
-
-fn map_tools(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_map-tools")).args(args).output().expect("running map-tools")
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().expect("utf-8 temp path")
-}
 
 /// Each query with an estimate: (confidence, reported).
 fn estimates(stats: &Path) -> HashMap<String, (f64, bool)> {

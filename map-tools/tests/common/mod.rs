@@ -1,8 +1,40 @@
-//! Shared by the map-tools integration tests: where the real dataset lives.
+//! Shared by the map-tools integration tests: running the `map-tools` binary, and where the
+//! real dataset lives.
 
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// `map-tools ARGS`, the binary cargo built for these tests: its output, whatever its status
+/// (for tests of refusals and exit codes).
+pub fn map_tools(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_map-tools")).args(args).output().expect("running map-tools")
+}
+
+/// `map-tools ARGS`, which must succeed: otherwise the calling test fails with the arguments,
+/// the standard output and the standard error.
+#[track_caller]
+pub fn map_tools_ok(args: &[&str]) -> Output {
+    let out = map_tools(args);
+    assert!(out.status.success(), "map-tools {args:?} failed:\n{}\n{}", stdout(&out), stderr(&out));
+    out
+}
+
+/// A command's standard output, as text.
+pub fn stdout(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// A command's standard error, as text.
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A temporary path as a command-line argument (the test folders are UTF-8).
+pub fn path(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
 
 /// The real lund dataset (`$SEMLOC_SHARED/data/lund`, else `../../shared/data/lund` beside
 /// the repository), if every one of `required` (paths inside it) exists.
