@@ -115,3 +115,57 @@ fn projected_codes_localize_like_the_exact_descriptors() {
         assert!(error.contains("DESCRIPTOR_PROJECTION"), "{file}: {error}");
     }
 }
+
+/// The `(xx.x% of the variance kept)` figure of `pack`'s summary.
+fn variance_kept(printed: &str) -> f64 {
+    let (_, after) = printed.split_once("PCA codes").expect("the descriptors line");
+    let (before, _) = after.split_once("% of the variance kept").expect("the variance kept");
+    before.rsplit('(').next().unwrap().trim().parse().unwrap()
+}
+
+#[test]
+fn sift_like_worlds_compress_as_real_sift_does() {
+    // The isotropic world's 64 components keep little of the variance; `synth
+    // --descriptor-model sift-like` has real SIFT's spectrum (lund: 94.7 % in 64), and its
+    // 4-bit codes localize like its exact descriptors.
+    let dir = tempfile::tempdir().unwrap();
+    let mut kept = Vec::new();
+    for model in ["isotropic", "sift-like"] {
+        let dataset = dir.path().join(model);
+        map_tools_ok(&["synth", "--size", "tiny", "--seed", "6", "--descriptor-model", model, "-o", path(&dataset)]);
+        let file = dir.path().join(format!("{model}-int4.semloc"));
+        let out =
+            map_tools_ok(&["pack", "--dataset", path(&dataset), "--descriptors", "pca64-int4", "-o", path(&file)]);
+        kept.push(variance_kept(&String::from_utf8_lossy(&out.stdout)));
+        if model == "sift-like" {
+            let exact = dir.path().join("sift-like.semloc");
+            map_tools_ok(&["pack", "--dataset", path(&dataset), "-o", path(&exact)]);
+            let reference = accuracy(dir.path(), &dataset, &exact, "sift-exact");
+            let got = accuracy(dir.path(), &dataset, &file, "sift-int4");
+            assert!(
+                reference.iter().map(|(_, c)| c[2]).sum::<i64>() > 0,
+                "the sift-like world localizes: {reference:?}"
+            );
+            for ((condition, exact_counts), (_, counts)) in reference.iter().zip(&got) {
+                for (e, c) in exact_counts.iter().zip(counts) {
+                    assert!(c + 1 >= *e, "{condition}: {counts:?} within against {exact_counts:?} exact");
+                }
+            }
+        }
+    }
+    assert!(kept[0] < 65.0, "isotropic: {:.1} % of the variance in 64 components", kept[0]);
+    assert!(kept[1] > 88.0, "sift-like: {:.1} % of the variance in 64 components", kept[1]);
+
+    let refused = common::map_tools(&[
+        "synth",
+        "--size",
+        "tiny",
+        "--descriptor-model",
+        "surf",
+        "-o",
+        path(&dir.path().join("x")),
+    ]);
+    assert!(!refused.status.success());
+    assert!(common::stderr(&refused).contains("--descriptor-model"), "{}", common::stderr(&refused));
+    assert!(!dir.path().join("x").exists(), "nothing written for a refused model");
+}

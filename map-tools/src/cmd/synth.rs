@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use crate::synth::layout::{Layout, generate_and_write_robotcar, robotcar_config};
-use crate::synth::{Size, SynthConfig, generate_and_write};
+use crate::synth::{DescriptorModel, Size, SynthConfig, generate_and_write};
 
 /// Arguments of `map-tools synth`.
 #[derive(clap::Args, Debug)]
@@ -47,6 +47,11 @@ pub struct Args {
     /// 400 unless --focal).
     #[arg(long, value_enum, default_value = "default")]
     pub layout: Layout,
+    /// Local descriptor statistics: independent dimensions (isotropic), or real SIFT's
+    /// principal-component spectrum for descriptors and noise (sift-like; see
+    /// docs/synthetic-world.md).
+    #[arg(long, value_enum, default_value = "isotropic")]
+    pub descriptor_model: DescriptorModel,
 }
 
 /// Runs the subcommand.
@@ -55,6 +60,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     config.radial_k = args.radial_k;
     config.threads = args.threads;
     config.progress = true;
+    config.descriptors = args.descriptor_model;
     if let Some(f) = args.focal {
         config.focal = f;
     }

@@ -7,20 +7,20 @@
 //! not occluded: the ray from the camera centre must reach the point's own surface, i.e.
 //! hit nothing closer than the point minus a small tolerance. The keypoint is the
 //! projection (through `semloc::geometry::Camera::project`) plus noise; the descriptor is
-//! the landmark's persistent SIFT-like descriptor plus noise. Clutter features (random
-//! descriptors at random places) model everything a detector finds that is not a stable
-//! landmark: reflections, lights, rain drops.
+//! the landmark's persistent SIFT-like descriptor plus noise (see `descriptors`). Clutter
+//! features (random descriptors at random places) model everything a detector finds that
+//! is not a stable landmark: reflections, lights, rain drops.
 
 use glam::DVec3;
 use semloc::geometry::{Camera, Pose};
 use semloc::rng::SplitMix64;
 
 use super::conditions::Condition;
+use super::descriptors::{self, DescriptorModel};
 use super::scene::Scene;
 use super::world::{Landmark, LandmarkGrid, SET_STATIC, class, mix};
 
-/// Descriptor dimension (SIFT).
-pub const DESCRIPTOR_DIM: usize = 128;
+pub use super::descriptors::DESCRIPTOR_DIM;
 
 /// Landmarks closer than this are not detected (too large, out of focus), metres.
 pub const MIN_RANGE: f64 = 2.5;
@@ -55,36 +55,6 @@ impl Keypoint {
     }
 }
 
-/// The persistent SIFT-like descriptor of appearance `key`: a random non-negative vector
-/// (heavy-tailed like gradient histograms), L2-normalised, scaled by 512 and clamped to
-/// 255 as COLMAP's SIFT stores it.
-pub fn base_descriptor(key: u64) -> [f32; DESCRIPTOR_DIM] {
-    let mut rng = SplitMix64::new(mix(key, 0xDE5C));
-    let mut v = [0f32; DESCRIPTOR_DIM];
-    for chunk in v.chunks_mut(4) {
-        let bits = rng.next_u64();
-        for (k, x) in chunk.iter_mut().enumerate() {
-            let u = ((bits >> (16 * k)) & 0xFFFF) as f32 / 65535.0;
-            *x = u * u * u;
-        }
-    }
-    let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);
-    for x in &mut v {
-        *x = (*x / norm * 512.0).min(255.0);
-    }
-    v
-}
-
-/// Approximately standard normal from one 64-bit draw (Irwin-Hall of four 16-bit
-/// uniforms; cheap enough for per-dimension descriptor noise).
-#[inline]
-fn fast_normal(rng: &mut SplitMix64) -> f32 {
-    let b = rng.next_u64();
-    let s = (b & 0xFFFF) + ((b >> 16) & 0xFFFF) + ((b >> 32) & 0xFFFF) + (b >> 48);
-    // Sum of 4 U(0,1) has mean 2 and variance 1/3.
-    (s as f32 / 65535.0 - 2.0) * 1.732_050_8
-}
-
 /// The appearance key of landmark `l` under `cond` (vegetation changes appearance in
 /// winter).
 pub fn appearance_key(l: &Landmark, cond: &Condition) -> u64 {
@@ -92,8 +62,10 @@ pub fn appearance_key(l: &Landmark, cond: &Condition) -> u64 {
 }
 
 /// The descriptor of keypoint number `index` of an image whose noise stream is
-/// `image_stream`: the base descriptor of its appearance plus condition noise.
+/// `image_stream`: the base descriptor of its appearance plus condition noise, both drawn
+/// from `model`.
 pub fn observed_descriptor(
+    model: DescriptorModel,
     landmarks: &[Landmark],
     cond: &Condition,
     image_stream: u64,
@@ -105,12 +77,9 @@ pub fn observed_descriptor(
         Source::Landmark(i) => landmarks.get(i as usize).map_or(0, |l| appearance_key(l, cond)),
         Source::Clutter(k) => k,
     };
-    let base = base_descriptor(key);
+    let base = descriptors::base_descriptor(model, key);
     let mut rng = SplitMix64::for_stream(image_stream, index as u64);
-    let sigma = cond.descriptor_noise as f32;
-    for (o, b) in out.iter_mut().zip(base.iter()) {
-        *o = (b + sigma * fast_normal(&mut rng)).round().clamp(0.0, 255.0) as u8;
-    }
+    descriptors::add_noise(model, &base, cond.descriptor_noise as f32, &mut rng, out);
 }
 
 /// A camera to observe with.

@@ -21,6 +21,7 @@
 //! keyed by what they decide, never by thread).
 
 pub mod conditions;
+pub mod descriptors;
 pub mod features;
 pub mod global;
 pub mod labels;
@@ -51,6 +52,7 @@ use crate::model::{
 };
 
 use conditions::{CONDITIONS, Condition, REFERENCE};
+pub use descriptors::DescriptorModel;
 use features::{DESCRIPTOR_DIM, Keypoint, Source, View};
 use trajectory::{CameraPlacement, DriveConfig, RoutePath};
 use world::{LandmarkGrid, SET_DATABASE, SET_QUERY_BASE, World, WorldConfig, mix};
@@ -91,6 +93,8 @@ pub struct SynthConfig {
     pub label_scale: u32,
     /// Global descriptor dimension.
     pub global_dim: usize,
+    /// How the local descriptors are distributed.
+    pub descriptors: DescriptorModel,
     /// Standard deviation of the SfM points' triangulation noise, metres.
     pub point_noise: f64,
     /// Worker threads (0: all cores).
@@ -141,6 +145,7 @@ impl SynthConfig {
             radial_k: 0.0,
             label_scale,
             global_dim: 256,
+            descriptors: DescriptorModel::Isotropic,
             point_noise: 0.02,
             threads: 0,
             progress: false,
@@ -492,7 +497,7 @@ fn write_inner(ds: &SynthDataset, dir: &Path) -> Result<()> {
                 let affine = it.kps.iter().map(Keypoint::affine).collect();
                 let mut desc = vec![0u8; it.kps.len() * DESCRIPTOR_DIM];
                 for (i, (kp, out)) in it.kps.iter().zip(desc.chunks_mut(DESCRIPTOR_DIM)).enumerate() {
-                    features::observed_descriptor(landmarks, it.cond, it.stream, i, kp, out);
+                    features::observed_descriptor(ds.config.descriptors, landmarks, it.cond, it.stream, i, kp, out);
                 }
                 (affine, desc)
             })
