@@ -9,7 +9,7 @@ use semloc::pipeline::LocalizerConfig;
 use crate::localize::Thresholds;
 use crate::localize::method::MethodArg;
 use crate::study::{self, StudyMethod, StudyOptions};
-use crate::synth::Size;
+use crate::synth::{DescriptorModel, Size};
 
 /// Arguments of `map-tools study`.
 #[derive(clap::Args, Debug)]
@@ -58,6 +58,9 @@ pub struct Args {
     /// --second-mode-retry`); the paper's never do. Default false.
     #[arg(long, value_name = "BOOL")]
     pub second_mode_retry: Option<bool>,
+    /// The worlds' local descriptor statistics (`synth --descriptor-model`).
+    #[arg(long, value_enum, default_value = "isotropic")]
+    pub descriptor_model: DescriptorModel,
 }
 
 /// Runs the subcommand.
@@ -90,6 +93,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         day_min_confidence,
         night_min_confidence,
         base,
+        descriptors: args.descriptor_model,
     };
     let started = std::time::Instant::now();
     let records = study::run(&options)?;
@@ -104,7 +108,11 @@ pub fn run(args: Args) -> Result<ExitCode> {
             + &args.night_min_confidence.map_or(String::new(), |c| format!(" --night-min-confidence {c}"))
             + &args.prior_min_confidence.map_or(String::new(), |c| format!(" --prior-min-confidence {c}"))
             + if args.priors { " --priors" } else { "" }
-            + &args.second_mode_retry.map_or(String::new(), |b| format!(" --second-mode-retry {b}")),
+            + &args.second_mode_retry.map_or(String::new(), |b| format!(" --second-mode-retry {b}"))
+            + match args.descriptor_model {
+                DescriptorModel::Isotropic => "",
+                DescriptorModel::SiftLike => " --descriptor-model sift-like",
+            },
         args.k,
         args.night_k
     );

@@ -21,7 +21,7 @@ use crate::import::text::{read_conditions, read_poses};
 use crate::localize::method::{MethodArg, MethodArgs};
 use crate::localize::priors::{PriorFrameArg, attach_priors, odometry_by_target, read_priors};
 use crate::localize::{QuerySources, load_queries};
-use crate::synth::{Size, SynthConfig, generate_and_write};
+use crate::synth::{DescriptorModel, Size, SynthConfig, generate_and_write};
 
 /// What a method knows besides the images.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -106,6 +106,8 @@ pub struct StudyOptions {
     pub night_min_confidence: f64,
     /// Configuration applied to every localizer before the method's flags.
     pub base: LocalizerConfig,
+    /// How the generated worlds' local descriptors are distributed.
+    pub descriptors: DescriptorModel,
 }
 
 /// How a query ended, for the failure analysis.
@@ -197,12 +199,13 @@ pub struct QueryRecord {
 
 /// Generates, packs and localizes one world with every method.
 pub fn run_world(size: Size, seed: u64, options: &StudyOptions, progress: &dyn Fn(&str)) -> Result<Vec<QueryRecord>> {
-    let dir = options.worlds_dir.join(format!("{}-{seed}", format!("{size:?}").to_lowercase()));
+    let dir = world_dir(&options.worlds_dir, size, seed, options.descriptors);
     let paths = DatasetPaths::new(&dir);
     let map_path = dir.join("map.semloc");
     if !map_path.exists() {
         let mut config = SynthConfig::preset(size, seed);
         config.threads = 1;
+        config.descriptors = options.descriptors;
         generate_and_write(&config, &dir).with_context(|| format!("generating {}", dir.display()))?;
         let mut args = pack::Args::for_dataset(&dir, &map_path);
         args.quiet = true;
@@ -373,6 +376,16 @@ pub fn worlds_dir(out: &Path) -> PathBuf {
     out.join("worlds")
 }
 
+/// The folder of one world under `worlds`: `<size>-<seed>`, and `-sift-like` for that
+/// model (a world of the other model is another world, never reused for this one).
+pub fn world_dir(worlds: &Path, size: Size, seed: u64, descriptors: DescriptorModel) -> PathBuf {
+    let model = match descriptors {
+        DescriptorModel::Isotropic => "",
+        DescriptorModel::SiftLike => "-sift-like",
+    };
+    worlds.join(format!("{}-{seed}{model}", format!("{size:?}").to_lowercase()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -383,5 +396,12 @@ mod tests {
         assert!(parse_seeds("3-1").is_err());
         assert!(parse_seeds("x").is_err());
         assert!(parse_seeds("").is_err());
+    }
+
+    #[test]
+    fn each_descriptor_model_has_its_own_worlds() {
+        let worlds = Path::new("study/worlds");
+        assert_eq!(world_dir(worlds, Size::Medium, 7, DescriptorModel::Isotropic), worlds.join("medium-7"));
+        assert_eq!(world_dir(worlds, Size::Medium, 7, DescriptorModel::SiftLike), worlds.join("medium-7-sift-like"));
     }
 }
