@@ -15,7 +15,10 @@
 //!   `Q` a fixed orthonormal basis (a Walsh-Hadamard transform after fixed random signs),
 //!   clipped at 0 and normalised; the noise is drawn the same way, with the same total
 //!   energy as the isotropic model's, so it too lies mostly in the leading components. Its
-//!   database descriptors keep about 65 / 82 / 93 % (`pack --descriptors pca64` prints it).
+//!   database descriptors keep about 65 / 82 / 93 % (`pack --descriptors pca64` prints the
+//!   64-component figure).
+
+use std::sync::OnceLock;
 
 use semloc::rng::SplitMix64;
 
@@ -74,7 +77,7 @@ pub fn add_noise(
             }
         }
         DescriptorModel::SiftLike => {
-            let noise = correlated(rng, sigma * (DESCRIPTOR_DIM as f32).sqrt() / spectrum_norm());
+            let noise = correlated(rng, sigma * (DESCRIPTOR_DIM as f32).sqrt() / spectrum().norm);
             for ((o, b), n) in out.iter_mut().zip(base).zip(noise) {
                 *o = (b + n).round().clamp(0.0, 255.0) as u8;
             }
@@ -96,35 +99,43 @@ fn heavy_tailed(key: u64) -> [f32; DESCRIPTOR_DIM] {
     v
 }
 
-/// Standard deviation of principal component `i` (from 0) in uint8 units: the curve fitted
-/// to the lund SIFT spectrum (module docs).
-fn spectrum(i: usize) -> f32 {
-    1122.0 * (i as f32 + 10.46).powf(-1.06)
+/// The `sift-like` model's constants, computed once per process (a city world draws tens
+/// of millions of descriptors and noise vectors).
+struct Spectrum {
+    /// Per principal component (from 0), its standard deviation in uint8 units: the curve
+    /// fitted to the lund SIFT spectrum (module docs).
+    sigma: [f32; DESCRIPTOR_DIM],
+    /// The basis' fixed random signs, +-1 per component: `Q = H diag(sign)`, with `H` the
+    /// orthonormal Walsh-Hadamard matrix, spreads each component over every dimension.
+    sign: [f32; DESCRIPTOR_DIM],
+    /// `sqrt(sum of sigma^2)`: the spectrum's total standard deviation.
+    norm: f32,
 }
 
-/// `sqrt(sum of spectrum(i)^2)`: the spectrum's total standard deviation.
-fn spectrum_norm() -> f32 {
-    (0..DESCRIPTOR_DIM).map(|i| spectrum(i) * spectrum(i)).sum::<f32>().sqrt()
+fn spectrum() -> &'static Spectrum {
+    static SPECTRUM: OnceLock<Spectrum> = OnceLock::new();
+    SPECTRUM.get_or_init(|| {
+        let mut rng = SplitMix64::new(0x5EED_51F7_BA51_5000);
+        let bits = u128::from(rng.next_u64()) | u128::from(rng.next_u64()) << 64;
+        let sigma: [f32; DESCRIPTOR_DIM] = std::array::from_fn(|i| 1122.0 * (i as f32 + 10.46).powf(-1.06));
+        Spectrum {
+            sigma,
+            sign: std::array::from_fn(|i| if bits >> i & 1 == 1 { -1.0 } else { 1.0 }),
+            norm: sigma.iter().map(|s| s * s).sum::<f32>().sqrt(),
+        }
+    })
 }
 
-/// `Q (scale * spectrum * z)`: a zero-mean vector with the spectrum's covariance times
+/// `Q (scale * sigma * z)`: a zero-mean vector with the spectrum's covariance times
 /// `scale^2`, `z` drawn from `rng`.
 fn correlated(rng: &mut SplitMix64, scale: f32) -> [f32; DESCRIPTOR_DIM] {
-    let signs = basis_signs();
+    let Spectrum { sigma, sign, .. } = spectrum();
     let mut v = [0f32; DESCRIPTOR_DIM];
     for (i, x) in v.iter_mut().enumerate() {
-        let sign = if signs >> i & 1 == 1 { -1.0 } else { 1.0 };
-        *x = sign * scale * spectrum(i) * fast_normal(rng);
+        *x = sign[i] * scale * sigma[i] * fast_normal(rng);
     }
     walsh_hadamard(&mut v);
     v
-}
-
-/// The fixed random signs of the basis, one bit per component: `Q = H diag(signs)`, with
-/// `H` the orthonormal Walsh-Hadamard matrix, spreads each component over every dimension.
-fn basis_signs() -> u128 {
-    let mut rng = SplitMix64::new(0x5EED_51F7_BA51_5000);
-    u128::from(rng.next_u64()) | u128::from(rng.next_u64()) << 64
 }
 
 /// The orthonormal fast Walsh-Hadamard transform, in place.
