@@ -109,9 +109,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
             + &args.prior_min_confidence.map_or(String::new(), |c| format!(" --prior-min-confidence {c}"))
             + if args.priors { " --priors" } else { "" }
             + &args.second_mode_retry.map_or(String::new(), |b| format!(" --second-mode-retry {b}"))
-            + match args.descriptor_model {
-                DescriptorModel::Isotropic => "",
-                DescriptorModel::SiftLike => " --descriptor-model sift-like",
+            + &match args.descriptor_model {
+                DescriptorModel::Isotropic => String::new(),
+                other => format!(" --descriptor-model {}", other.name()),
             },
         args.k,
         args.night_k

@@ -380,8 +380,8 @@ pub fn worlds_dir(out: &Path) -> PathBuf {
 /// model (a world of the other model is another world, never reused for this one).
 pub fn world_dir(worlds: &Path, size: Size, seed: u64, descriptors: DescriptorModel) -> PathBuf {
     let model = match descriptors {
-        DescriptorModel::Isotropic => "",
-        DescriptorModel::SiftLike => "-sift-like",
+        DescriptorModel::Isotropic => String::new(),
+        other => format!("-{}", other.name()),
     };
     worlds.join(format!("{}-{seed}{model}", format!("{size:?}").to_lowercase()))
 }

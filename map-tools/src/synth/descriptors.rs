@@ -37,6 +37,16 @@ pub enum DescriptorModel {
     SiftLike,
 }
 
+impl DescriptorModel {
+    /// The model's name as the `--descriptor-model` flag spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            DescriptorModel::Isotropic => "isotropic",
+            DescriptorModel::SiftLike => "sift-like",
+        }
+    }
+}
+
 /// SIFT's per-dimension mean in uint8 units, about the lund photos' 35.6.
 const SIFT_MEAN: f32 = 35.0;
 
@@ -169,32 +179,14 @@ fn fast_normal(rng: &mut SplitMix64) -> f32 {
 
 #[cfg(test)]
 mod tests {
-    use nalgebra::{DMatrix, SymmetricEigen};
-
     use super::*;
+    use crate::pack::pca::Pca;
 
-    /// The share of the variance that the leading `k` principal components of `rows` hold.
+    /// The share of the variance that the leading `k` principal components of `rows` hold
+    /// (`pack`'s own PCA, as `pack --descriptors` reports it).
     fn variance_kept(rows: &[[u8; DESCRIPTOR_DIM]], ks: &[usize]) -> Vec<f64> {
-        let n = rows.len() as f64;
-        let mut mean = [0f64; DESCRIPTOR_DIM];
-        for r in rows {
-            for (m, &x) in mean.iter_mut().zip(r) {
-                *m += f64::from(x) / n;
-            }
-        }
-        let mut cov = DMatrix::<f64>::zeros(DESCRIPTOR_DIM, DESCRIPTOR_DIM);
-        for r in rows {
-            let c: Vec<f64> = r.iter().zip(&mean).map(|(&x, m)| f64::from(x) - m).collect();
-            for i in 0..DESCRIPTOR_DIM {
-                for j in 0..DESCRIPTOR_DIM {
-                    cov[(i, j)] += c[i] * c[j] / n;
-                }
-            }
-        }
-        let mut ev: Vec<f64> = SymmetricEigen::new(cov).eigenvalues.iter().copied().collect();
-        ev.sort_by(|a, b| b.total_cmp(a));
-        let total: f64 = ev.iter().sum();
-        ks.iter().map(|&k| ev[..k].iter().sum::<f64>() / total).collect()
+        let flat: Vec<f32> = rows.iter().flatten().map(|&x| f32::from(x)).collect();
+        ks.iter().map(|&k| Pca::fit(&flat, DESCRIPTOR_DIM, k).unwrap().explained_fraction()).collect()
     }
 
     fn observations(model: DescriptorModel, sigma: f32) -> Vec<[u8; DESCRIPTOR_DIM]> {
