@@ -586,17 +586,17 @@ extern "C" {
 // `buf` is NULL or valid for writes of `len` bytes.
 size_t semloc_last_error(char *buf, size_t len);
 
+// The C name of `status` (`"SEMLOC_OK"`, ...), a static NUL-terminated string;
+// `"SEMLOC_UNKNOWN_STATUS"` for a value that is no status (the value is taken as an
+// integer, so any value may be passed). Thread-safe.
+const char *semloc_status_name(uint32_t status);
+
 // Writes the default configuration (the runtime's defaults, as `map-tools localize` uses
 // them) to `*out_config`. Thread-safe.
 //
 // # Safety
 // `out_config` is NULL or valid for a write of a `semloc_config`.
 semloc_status semloc_config_default(struct semloc_config *out_config);
-
-// The C name of `status` (`"SEMLOC_OK"`, ...), a static NUL-terminated string;
-// `"SEMLOC_UNKNOWN_STATUS"` for a value that is no status (the value is taken as an
-// integer, so any value may be passed). Thread-safe.
-const char *semloc_status_name(uint32_t status);
 
 // Builds a localizer over `map` with `*config` (copied) and writes its handle to
 // `*out_localizer` (NULL on failure): allocates its whole workspace and starts

@@ -1,4 +1,5 @@
-//! The panic boundary every exported function body runs in, and the thread's last error.
+//! The panic boundary every exported function body runs in, the thread's last error, and
+//! the names of the statuses.
 //!
 //! [`status`] runs a fallible body: `Ok` becomes `SEMLOC_OK` and clears the thread's last
 //! error, an error becomes its status and the last error, a panic becomes `SEMLOC_PANIC`.
@@ -8,7 +9,7 @@
 
 use std::any::Any;
 use std::cell::RefCell;
-use std::ffi::c_char;
+use std::ffi::{CStr, c_char};
 use std::fmt::{self, Write};
 use std::mem::MaybeUninit;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -98,6 +99,17 @@ pub unsafe extern "C" fn semloc_last_error(buf: *mut c_char, len: usize) -> usiz
                 _ => write_truncated(out, &""),
             })
             .unwrap_or(0)
+    })
+}
+
+/// The C name of `status` (`"SEMLOC_OK"`, ...), a static NUL-terminated string;
+/// `"SEMLOC_UNKNOWN_STATUS"` for a value that is no status (the value is taken as an
+/// integer, so any value may be passed). Thread-safe.
+#[unsafe(no_mangle)]
+pub extern "C" fn semloc_status_name(status: u32) -> *const c_char {
+    const UNKNOWN: &CStr = c"SEMLOC_UNKNOWN_STATUS";
+    value("semloc_status_name", UNKNOWN.as_ptr(), || {
+        semloc_status::from_value(status).map_or(UNKNOWN, semloc_status::c_name).as_ptr()
     })
 }
 

@@ -1,6 +1,6 @@
 //! The status every fallible function returns, and the errors behind it.
 
-use std::ffi::{CStr, c_char};
+use std::ffi::CStr;
 use std::fmt;
 
 use runtime::geometry::CameraError;
@@ -82,17 +82,6 @@ impl semloc_status {
     pub fn from_value(value: u32) -> Option<Self> {
         ALL_STATUSES.into_iter().find(|s| *s as u32 == value)
     }
-}
-
-/// The C name of `status` (`"SEMLOC_OK"`, ...), a static NUL-terminated string;
-/// `"SEMLOC_UNKNOWN_STATUS"` for a value that is no status (the value is taken as an
-/// integer, so any value may be passed). Thread-safe.
-#[unsafe(no_mangle)]
-pub extern "C" fn semloc_status_name(status: u32) -> *const c_char {
-    const UNKNOWN: &CStr = c"SEMLOC_UNKNOWN_STATUS";
-    super::boundary::value("semloc_status_name", UNKNOWN.as_ptr(), || {
-        semloc_status::from_value(status).map_or(UNKNOWN, semloc_status::c_name).as_ptr()
-    })
 }
 
 /// Why an argument is out of range.

@@ -22,8 +22,9 @@
 //!   into C, it becomes `SEMLOC_PANIC` (or the function's neutral value).
 //!
 //! Layout: [`ffi_ptr`] is the one module with `unsafe` (raw pointers to references,
-//! slices and boxes); [`boundary`] the panic boundary and the thread's last error; the
-//! other modules one part of the ABI each.
+//! slices and boxes); [`boundary`] the panic boundary, the thread's last error and the
+//! statuses' names; [`error`] and [`result`] plain types; the other modules one part of
+//! the ABI each.
 #![warn(missing_docs)]
 // The runtime crate's unsafe discipline: every unsafe block has a `SAFETY:` comment and
 // does one unsafe thing, every `unsafe fn` documents its contract.
@@ -39,6 +40,7 @@ pub mod error;
 mod ffi_ptr;
 pub mod localizer;
 pub mod map;
+pub mod pose_text;
 pub mod query;
 pub mod result;
 pub mod tracker;
@@ -47,19 +49,21 @@ pub mod version;
 // The ABI at the crate root. (When the tests include these sources as a module, what they
 // do not use of it is an unused import.)
 #[allow(unused_imports)]
-pub use boundary::semloc_last_error;
+pub use boundary::{semloc_last_error, semloc_status_name};
 #[allow(unused_imports)]
 pub use config::{semloc_config, semloc_config_default};
 #[allow(unused_imports)]
-pub use error::{semloc_status, semloc_status_name};
+pub use error::semloc_status;
 #[allow(unused_imports)]
 pub use localizer::{semloc_localize, semloc_localizer, semloc_localizer_free, semloc_localizer_new};
 #[allow(unused_imports)]
 pub use map::{semloc_map, semloc_map_free, semloc_map_get_info, semloc_map_info, semloc_map_open};
 #[allow(unused_imports)]
+pub use pose_text::semloc_format_pose;
+#[allow(unused_imports)]
 pub use query::{semloc_prior, semloc_query};
 #[allow(unused_imports)]
-pub use result::{semloc_candidate, semloc_format_pose, semloc_pose, semloc_result};
+pub use result::{semloc_candidate, semloc_pose, semloc_result};
 #[allow(unused_imports)]
 pub use tracker::{
     semloc_prior_source, semloc_track, semloc_track_info, semloc_tracker, semloc_tracker_free, semloc_tracker_new,
