@@ -40,6 +40,9 @@ pub struct Row {
     pub features: [f64; NUM_FEATURES],
     /// Normalised position error under the covariance, when available.
     pub mahalanobis: Option<f64>,
+    /// Which of the studies given to `calibrate` the row came from (its `--queries`
+    /// position; 0 from [`read_rows`]).
+    pub study: usize,
 }
 
 impl Row {
@@ -109,6 +112,7 @@ pub fn read_rows(path: &Path) -> Result<Vec<Row>> {
             prior: prior.map_or(f[PRIOR_DISTANCE_FEATURE] != 0.0, |c| at(c) == "1"),
             features: f,
             mahalanobis: if at(mahalanobis).is_empty() { None } else { Some(number(mahalanobis)?) },
+            study: 0,
         });
     }
     Ok(rows)
@@ -281,6 +285,7 @@ mod tests {
                     prior: false,
                     features,
                     mahalanobis: None,
+                    study: 0,
                 }
             })
             .collect();

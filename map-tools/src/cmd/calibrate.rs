@@ -58,14 +58,19 @@ pub struct Args {
     /// folds, as the localizer's model judges worlds it was not fitted on. 1: in-sample.
     #[arg(long, default_value_t = 2)]
     pub folds: usize,
+    /// Each threshold must hold on each `--queries` study's reference poses apart, not only
+    /// on all of them together: with one study per kind of world (`map-tools study
+    /// --descriptor-model`), a threshold that holds on their mix can still fail on one kind.
+    #[arg(long)]
+    pub per_study: bool,
 }
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<ExitCode> {
     ensure!((0.0..=1.0).contains(&args.min_threshold), "--min-threshold {}: must be in [0, 1]", args.min_threshold);
     let mut rows = Vec::new();
-    for path in &args.queries {
-        rows.extend(read_rows(path)?);
+    for (study, path) in args.queries.iter().enumerate() {
+        rows.extend(read_rows(path)?.into_iter().map(|r| Row { study, ..r }));
     }
     // Retrieval alone reports a database image's pose without any evidence to judge it by.
     let rows: Vec<Row> = rows.into_iter().filter(|r| r.method != "retrieval").collect();
@@ -113,11 +118,22 @@ pub fn run(args: Args) -> Result<ExitCode> {
             })
             .collect()
     };
+    // The sets of rows a threshold must hold on: all studies together, or each apart.
+    let studies: Vec<Option<usize>> =
+        if args.per_study { (0..args.queries.len()).map(Some).collect() } else { vec![None] };
+    let in_study = |study: Option<usize>, r: &Row| study.is_none_or(|s| r.study == s);
+    let reference_name = |method: &str, study: Option<usize>| match study {
+        Some(s) => format!("{method} ({})", args.queries[s].display()),
+        None => method.to_string(),
+    };
     let mut references = Vec::new();
     for method in &args.reference {
-        let groups = groups_of(method, &|_| true);
-        ensure!(groups.iter().any(|g| !g.1.is_empty()), "no records of the reference method {method:?}");
-        references.push((method.as_str(), groups));
+        for &study in &studies {
+            let groups = groups_of(method, &|r| in_study(study, r));
+            let name = reference_name(method, study);
+            ensure!(groups.iter().any(|g| !g.1.is_empty()), "no records of the reference method {name:?}");
+            references.push((name, groups));
+        }
     }
     let needed = |group: usize| references.iter().map(|(_, g)| g[group].3).fold(0.0, f64::max);
     let (day_threshold, night_threshold) = (needed(0), needed(1));
@@ -126,16 +142,19 @@ pub fn run(args: Args) -> Result<ExitCode> {
     // The prior's threshold judges the poses that agree with their prior, day and night;
     // the override threshold those of the fallback that disagree with it (a GNSS outlier).
     let gate_sigmas = PriorOptions::default().gate_sigmas;
-    let prior_groups = |agreeing: bool| -> Vec<(&str, Vec<Group>)> {
-        let judged = |r: &Row| r.prior && r.agrees_with_prior(gate_sigmas) == agreeing;
+    let prior_groups = |agreeing: bool| -> Vec<(String, Vec<Group>)> {
+        let judged = |study: Option<usize>, r: &Row| {
+            r.prior && r.agrees_with_prior(gate_sigmas) == agreeing && in_study(study, r)
+        };
         args.prior_reference
             .iter()
-            .map(|method| (method.as_str(), groups_of(method, &judged)))
+            .flat_map(|method| studies.iter().map(move |&study| (method, study)))
+            .map(|(method, study)| (reference_name(method, study), groups_of(method, &|r| judged(study, r))))
             .filter(|(_, groups)| groups.iter().any(|g| !g.1.is_empty()))
             .collect()
     };
     let (prior_references, override_references) = (prior_groups(true), prior_groups(false));
-    let largest = |references: &[(&str, Vec<Group>)]| {
+    let largest = |references: &[(String, Vec<Group>)]| {
         (!references.is_empty()).then(|| references.iter().flat_map(|(_, g)| g.iter().map(|g| g.3)).fold(0.0, f64::max))
     };
     let (prior_threshold, override_threshold) = (largest(&prior_references), largest(&override_references));
@@ -170,7 +189,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         "Default thresholds: the smallest, from {:.2} on, at which at most {} % of the reported poses of each of {} are beyond (5 m, 10 deg), counted and as their confidences expect, {judged}: by day **{day_threshold:.2}**, by night **{night_threshold:.2}**, and for a query of unknown lighting, which must meet both, **{threshold:.2}**.\n",
         args.min_threshold,
         args.max_wrong,
-        args.reference.iter().map(|m| format!("`{m}`")).collect::<Vec<_>>().join(", "),
+        references.iter().map(|(m, _)| format!("`{m}`")).collect::<Vec<_>>().join(", "),
     );
     let _ = writeln!(md, "| method | needs by day | needs by night |\n| --- | --- | --- |");
     for (method, groups) in &references {
@@ -241,7 +260,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     md.push('\n');
     let agreeing = prior_references.iter().map(|(m, g)| (format!("{m}, agreeing with its prior"), g));
     let disagreeing = override_references.iter().map(|(m, g)| (format!("{m}, disagreeing with its prior"), g));
-    for (method, groups) in references.iter().map(|(m, g)| (m.to_string(), g)).chain(agreeing).chain(disagreeing) {
+    for (method, groups) in references.iter().map(|(m, g)| (m.clone(), g)).chain(agreeing).chain(disagreeing) {
         for (label, fitted, held_out, _) in groups {
             let mut tables = vec![("fitted model", fitted)];
             if args.folds > 1 {
@@ -326,7 +345,7 @@ fn out_of_fold_confidences(rows: &[Row], folds: usize, l2: f64, fitted: &Confide
 #[cfg(test)]
 mod tests {
     use super::*;
-    use semloc::pipeline::integrity::{NUM_FEATURES, PRIOR_DISTANCE_FEATURE};
+    use semloc::pipeline::integrity::{FEATURE_NAMES, NUM_FEATURES, PRIOR_DISTANCE_FEATURE};
     use semloc::rng::SplitMix64;
 
     /// Estimates whose correctness follows `sigma(2 x0 - 1)` without a prior and
@@ -353,6 +372,7 @@ mod tests {
                 prior,
                 features,
                 mahalanobis: None,
+                study: 0,
             });
         }
         rows
@@ -374,6 +394,72 @@ mod tests {
         assert!(largest > 0.0 && largest < 0.1, "{largest}");
         let err = out_of_fold_confidences(&rows, 5, 1e-3, &fitted).unwrap_err().to_string();
         assert!(err.contains("--folds 5 needs at least 5 seeds"), "{err}");
+    }
+
+    /// A study's queries.csv in which an estimate is right with probability
+    /// `(1 - aliased) sigma(4 (log_inliers - 2))`, log_inliers uniform in [1, 7], for both
+    /// of semloc's modes, by day and at night, over seeds 1-4.
+    fn write_study(path: &std::path::Path, aliased: f64, rng: &mut SplitMix64) {
+        let mut csv = format!(
+            "size,seed,method,condition,status,estimate_position_error_m,estimate_rotation_error_deg,confidence,semantic,prior,mahalanobis,{}\n",
+            FEATURE_NAMES.join(",")
+        );
+        for i in 0..1600 {
+            let (method, semantic) = if i % 2 == 0 { ("semloc semantic", 1) } else { ("semloc plain", 0) };
+            let condition = if i / 2 % 2 == 0 { "dusk" } else { "night" };
+            let x = 1.0 + 6.0 * rng.next_f64();
+            let right = rng.next_f64() < (1.0 - aliased) / (1.0 + (-4.0 * (x - 2.0)).exp());
+            let error = if right { "0.1,0.5" } else { "80,3" };
+            let mut features = [0.0; NUM_FEATURES];
+            features[0] = x;
+            let features = features.map(|f| f.to_string()).join(",");
+            let seed = 1 + i / 4 % 4;
+            csv += &format!("small,{seed},{method},{condition},localized,{error},0,{semantic},0,,{features}\n");
+        }
+        std::fs::write(path, csv).unwrap();
+    }
+
+    /// The thresholds `calibrate` chose, from its model.md: (day, night).
+    fn chosen_thresholds(out: &std::path::Path) -> (f64, f64) {
+        let md = std::fs::read_to_string(out.join("model.md")).unwrap();
+        let constant = |name: &str| -> f64 {
+            let line = md.lines().find(|l| l.starts_with(&format!("pub const {name}: f64 = "))).unwrap();
+            line.rsplit(' ').next().unwrap().trim_end_matches(';').parse().unwrap()
+        };
+        (constant("DEFAULT_DAY_MIN_CONFIDENCE"), constant("DEFAULT_NIGHT_MIN_CONFIDENCE"))
+    }
+
+    #[test]
+    fn per_study_thresholds_hold_on_each_study_not_only_on_their_mix() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rng = SplitMix64::new(5);
+        // In study b, 3 % of the estimates are wrong whatever their evidence (an aliased
+        // place its features do not show); in study a none are.
+        let (a, b) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+        write_study(&a, 0.0, &mut rng);
+        write_study(&b, 0.03, &mut rng);
+        let calibrate = |out: &str, per_study: bool| {
+            let args = Args {
+                queries: vec![a.clone(), b.clone()],
+                out: dir.path().join(out),
+                max_wrong: 5.0,
+                reference: vec!["semloc semantic".into(), "semloc plain".into()],
+                prior_reference: vec![],
+                min_threshold: 0.5,
+                l2: 5.0,
+                folds: 2,
+                per_study,
+            };
+            run(args).unwrap();
+            chosen_thresholds(&dir.path().join(out))
+        };
+        let (mixed, apart) = (calibrate("mixed", false), calibrate("apart", true));
+        assert!(apart.0 > mixed.0 && apart.1 > mixed.1, "per study {apart:?}, mixed {mixed:?}");
+        // Each study's needs are listed under its own name.
+        let md = std::fs::read_to_string(dir.path().join("apart/model.md")).unwrap();
+        for path in [&a, &b] {
+            assert!(md.contains(&format!("| semloc plain ({}) |", path.display())), "{md}");
+        }
     }
 
     #[test]
