@@ -67,14 +67,14 @@
 
 // The default `min_confidence`, for queries whose lighting is not known: it meets the
 // day and the night target (docs/accuracy.md).
-#define SEMLOC_DEFAULT_MIN_CONFIDENCE 0.9
+#define SEMLOC_DEFAULT_MIN_CONFIDENCE 0.96
 
 // The calibrated `min_confidence` of day queries: a caller who knows the lighting, as it
 // knows which k to use, sets it in the day localizer's configuration.
-#define SEMLOC_DAY_MIN_CONFIDENCE 0.72
+#define SEMLOC_DAY_MIN_CONFIDENCE 0.77
 
 // The calibrated `min_confidence` of night queries (`night`, `night-rain`).
-#define SEMLOC_NIGHT_MIN_CONFIDENCE 0.9
+#define SEMLOC_NIGHT_MIN_CONFIDENCE 0.96
 
 // The default `prior_min_confidence`, day and night.
 #define SEMLOC_PRIOR_MIN_CONFIDENCE 0.5

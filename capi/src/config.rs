@@ -18,12 +18,12 @@ pub const SEMLOC_MODE_RETRIEVAL: u32 = 2;
 
 /// The default `min_confidence`, for queries whose lighting is not known: it meets the
 /// day and the night target (docs/accuracy.md).
-pub const SEMLOC_DEFAULT_MIN_CONFIDENCE: f64 = 0.9;
+pub const SEMLOC_DEFAULT_MIN_CONFIDENCE: f64 = 0.96;
 /// The calibrated `min_confidence` of day queries: a caller who knows the lighting, as it
 /// knows which k to use, sets it in the day localizer's configuration.
-pub const SEMLOC_DAY_MIN_CONFIDENCE: f64 = 0.72;
+pub const SEMLOC_DAY_MIN_CONFIDENCE: f64 = 0.77;
 /// The calibrated `min_confidence` of night queries (`night`, `night-rain`).
-pub const SEMLOC_NIGHT_MIN_CONFIDENCE: f64 = 0.9;
+pub const SEMLOC_NIGHT_MIN_CONFIDENCE: f64 = 0.96;
 /// The default `prior_min_confidence`, day and night.
 pub const SEMLOC_PRIOR_MIN_CONFIDENCE: f64 = 0.5;
 

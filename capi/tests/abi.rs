@@ -8,7 +8,7 @@ use std::ffi::{CStr, CString};
 
 use common::capi as c;
 use common::capi::boundary::testing::panic_next_call;
-use common::capi::config::{SEMLOC_MODE_PLAIN, semloc_config};
+use common::capi::config::{SEMLOC_DAY_MIN_CONFIDENCE, SEMLOC_MODE_PLAIN, semloc_config};
 use common::capi::error::semloc_status::{self, *};
 use common::capi::map::{SEMLOC_DESCRIPTOR_U8, SEMLOC_MAP_VERIFY, semloc_map_info};
 use common::capi::pose_text::SEMLOC_POSE_TEXT_MAX;
@@ -66,12 +66,13 @@ fn versions_and_status_names() {
 fn results_through_the_abi_equal_the_runtimes() {
     let tiny = tiny();
     // The default map and configuration; plain mode with the second look at a rejected pose
-    // (on tiny it takes plain mode's night poses back to the right copy); a compressed map,
-    // whose queries are projected into its code.
+    // (on tiny, at the day threshold, it takes plain mode's night poses back to the right
+    // copy); a compressed map, whose queries are projected into its code.
     let default = default_config();
     let mut second_look = default_config();
     second_look.mode = SEMLOC_MODE_PLAIN;
     second_look.second_mode_retry = 1;
+    second_look.min_confidence = SEMLOC_DAY_MIN_CONFIDENCE;
     let cases = [
         ("default", tiny.map_path.as_path(), default),
         ("plain with the second look", tiny.map_path.as_path(), second_look),
