@@ -26,6 +26,9 @@ struct Estimate {
     second_mode_weight_ratio: f64,
     /// Variance of the camera centre, summed over the axes (map units squared).
     position_variance: f64,
+    /// The final pose's semantic agreement (semantic mode) and the map points it counts.
+    semantic_agreement: Option<f64>,
+    semantic_points: u64,
 }
 
 fn estimates(stats: &Path) -> HashMap<String, Estimate> {
@@ -43,6 +46,8 @@ fn estimates(stats: &Path) -> HashMap<String, Estimate> {
                 inliers: r["inliers"].as_u64().unwrap(),
                 second_mode_weight_ratio: r["evidence"]["second_mode"]["weight_ratio"].as_f64().unwrap_or(0.0),
                 position_variance: covariance[21] + covariance[28] + covariance[35],
+                semantic_agreement: r["evidence"]["semantic_agreement"].as_f64(),
+                semantic_points: r["evidence"]["semantic_points"].as_u64().unwrap(),
             };
             Some((r["name"].as_str().unwrap().to_string(), estimate))
         })
@@ -92,6 +97,20 @@ fn aliased_estimates_with_a_supported_second_mode_are_not_reported_and_the_confi
             }
             let right = e.pose.position_error(t) <= 5.0 && e.pose.rotation_error_deg(t) <= 10.0;
             all.push((e.confidence, right));
+            // The agreement is a share of the points it counts; plain mode has neither.
+            match (mode, e.semantic_agreement) {
+                ("semantic", Some(share)) if e.semantic_points > 0 => {
+                    let consistent = share * e.semantic_points as f64;
+                    assert!(
+                        (consistent - consistent.round()).abs() < 1e-6,
+                        "{name}: {share} of {} points",
+                        e.semantic_points
+                    );
+                }
+                ("semantic", Some(share)) => assert_eq!(share, 0.0, "{name}: an agreement over no points"),
+                ("plain", None) => assert_eq!(e.semantic_points, 0, "{name}: plain mode counted map points"),
+                (_, agreement) => panic!("{mode}, {name}: semantic agreement {agreement:?}"),
+            }
         }
         // The world does alias: the test would prove nothing otherwise.
         assert!(aliased > 0, "{mode}: no estimate at an aliased place");

@@ -77,10 +77,11 @@ impl FinalStage {
                 let map = inputs.map;
                 let budget = config.capacities.max_projected_points;
                 let s = score_pose(meta, map.points(), map.grid_cells(), pose, inputs.camera, &labels, radius, budget);
-                if s.projected > 0 { f64::from(s.consistent) / f64::from(s.projected) } else { 0.0 }
+                let share = if s.projected > 0 { f64::from(s.consistent) / f64::from(s.projected) } else { 0.0 };
+                (share, s.projected)
             })
         };
-        let semantic_agreement = agreement(refined);
+        let own_agreement = agreement(refined);
         let meta = inputs.map.meta();
         let second_mode_pose = inputs
             .temporary_poses
@@ -96,7 +97,7 @@ impl FinalStage {
             inlier_ratio: f64::from(count) / f64::from(best_count.max(1)),
             weight_ratio: if best_mass > 0.0 { mass / best_mass } else { 1.0 },
             distance: pose.position_error(refined),
-            semantic_agreement: agreement(pose),
+            semantic_agreement: agreement(pose).map(|(share, _)| share),
         });
         let keypoints = self.inliers.iter().filter_map(|&i| pool.pairs.get(i as usize));
         let estimate = meta.pose_to_world(refined);
@@ -113,7 +114,8 @@ impl FinalStage {
                 inputs.camera.width,
                 inputs.camera.height,
             ),
-            semantic_agreement,
+            semantic_agreement: own_agreement.map(|(share, _)| share),
+            semantic_points: own_agreement.map_or(0, |(_, points)| points),
             second_mode,
             agreeing_candidates: inputs.temporary_poses.iter().filter(|(p, _)| !integrity::distinct(p, refined)).count()
                 as u32,

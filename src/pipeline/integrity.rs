@@ -58,6 +58,10 @@ pub struct Evidence {
     /// Semantic agreement of the final pose: label-consistent over projected map points
     /// (semantic mode only).
     pub semantic_agreement: Option<f64>,
+    /// The projected map points that `semantic_agreement` is a share of (0 in plain mode):
+    /// an agreement over ten points says little. Reported for diagnosis; not a feature of
+    /// the confidence model, which it did not improve (docs/accuracy.md).
+    pub semantic_points: u32,
     /// The strongest distinct hypothesis, if any candidate had one.
     pub second_mode: Option<SecondMode>,
     /// Candidates whose temporary pose agrees with the final pose (not distinct from it):
@@ -174,6 +178,7 @@ impl Default for Evidence {
             inlier_ratio: 0.0,
             spread: 0.0,
             semantic_agreement: None,
+            semantic_points: 0,
             second_mode: None,
             agreeing_candidates: 0,
             posed_candidates: 0,

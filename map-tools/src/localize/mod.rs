@@ -265,6 +265,7 @@ pub fn stats_json<D: AsRef<[u8]>>(
                     "inlier_ratio": e.inlier_ratio,
                     "spread": e.spread,
                     "semantic_agreement": e.semantic_agreement,
+                    "semantic_points": e.semantic_points,
                     "prior_distance": e.prior_distance,
                     "residual_ratio": e.residual_ratio,
                     "position_sigma": e.position_sigma,
