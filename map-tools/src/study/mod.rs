@@ -335,8 +335,11 @@ pub fn run(options: &StudyOptions) -> Result<Vec<QueryRecord>> {
     );
     let pool = rayon::ThreadPoolBuilder::new().num_threads(options.jobs.max(1)).build().context("study threads")?;
     let results: Vec<Result<Vec<QueryRecord>>> = pool.install(|| {
+        // One world per job: rayon's adaptive splitting otherwise leaves runs of several
+        // worlds to one thread, and the study's last minutes on one core.
         worlds
             .par_iter()
+            .with_max_len(1)
             .map(|&(size, seed)| {
                 let progress = |method: &str| {
                     bar.set_message(format!("{size:?} {seed} {method}"));
