@@ -414,14 +414,19 @@ fn adversarial_inputs_agree() {
         assert_eq!(got, [RatioMatch { query: 0, db: 3, dist_sq: 0.0 }]);
     }
     // The extremes at the largest dimension: the largest integer accumulators of every
-    // kernel (U8: 255 against 0; I8: -128 against 127, and -128 against itself).
-    let dim = semloc::matching::MAX_DIM;
-    for kind in [DescriptorKind::U8, DescriptorKind::I8] {
+    // kernel (U8: 255 against 0; I8: -128 against 127, and -128 against itself); and at 512
+    // and 516, the largest dimension whose scores the AVX-512 VNNI kernel packs and the
+    // next one it matches, which it matches unpacked.
+    for (kind, dim) in [DescriptorKind::U8, DescriptorKind::I8]
+        .into_iter()
+        .flat_map(|kind| [512, 516, semloc::matching::MAX_DIM].map(|dim| (kind, dim)))
+    {
         let all = |v: u8, n: usize| vec![v; n * dim];
         let query = [all(0xff, 2), all(0x80, 2), all(0x7f, 1), all(0, 1)].concat();
         let db = [all(0, 2), all(0x7f, 1), all(0x80, 1), all(0xff, 1), all(0x81, 1)].concat();
-        let got = assert_all_kernels_agree(kind, dim, &query, 6, &db, 6, 1.0, "extremes at MAX_DIM");
-        assert_eq!(got, brute_force(kind, dim, &query, 6, &db, 6, 1.0), "{kind:?} extremes at MAX_DIM");
+        let context = format!("{kind:?} extremes at dim {dim}");
+        let got = assert_all_kernels_agree(kind, dim, &query, 6, &db, 6, 1.0, &context);
+        assert_eq!(got, brute_force(kind, dim, &query, 6, &db, 6, 1.0), "{context}");
     }
     // F16 extremes: the largest halves, subnormals (and their FMA underflows), signed zeros.
     // Distances up to 2^39 are beyond the brute force's exact ratio test: kernels vs scalar.

@@ -724,6 +724,7 @@ impl MatchScratch {
             self.match_codes(query, db);
             return;
         }
+        let packed = simd::packs_best(self.kernel, dim);
         let tile_bytes = TILE * self.kind.row_bytes(dim);
         let tiles = db.len().div_ceil(tile_bytes.max(1));
         for (tile_index, stored) in db.chunks(tile_bytes).enumerate() {
@@ -749,6 +750,9 @@ impl MatchScratch {
                 continue;
             }
             simd::row_corrections(self.kernel, rows, dim, signed, sum_factor, &mut self.corrections[..tile_count]);
+            if packed {
+                simd::pack_corrections(first_index, &mut self.corrections[..tile_count]);
+            }
             if self.kernel == Kernel::Avx2 {
                 for (wide, row) in self.tile_wide.chunks_exact_mut(pairs * 2).zip(rows.chunks_exact(dim)) {
                     for (w, &b) in wide.iter_mut().zip(row) {
@@ -774,10 +778,15 @@ impl MatchScratch {
                 corrections: &self.corrections,
                 first_index,
                 db_signed: signed,
+                packed,
                 prefetch: &prefetch[..prefetch.len().min(tile_bytes)],
             };
             let mut best = BestInt { best1: &mut self.best1, best2: &mut self.best2, index1: &mut self.index1 };
             simd::int_tile(self.kernel, &query.bytes, &query.wide, query.groups(), dim, &tile, &mut best);
+        }
+        if packed {
+            let mut best = BestInt { best1: &mut self.best1, best2: &mut self.best2, index1: &mut self.index1 };
+            simd::unpack_best(&mut best, query.groups() * query.lanes());
         }
     }
 

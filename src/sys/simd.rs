@@ -23,7 +23,11 @@
 //! `c_j` a per-db-descriptor correction, so `dist = |q|^2 - s`) and the index of the largest;
 //! float kernels track the two smallest distances. Db descriptors are visited in increasing
 //! index and only a strictly better value replaces the best, so ties keep the lower index,
-//! exactly as the scalar reference in `matching` does.
+//! exactly as the scalar reference in `matching` does. The AVX-512 VNNI kernel keeps its
+//! scores packed with a position in their low bits while it runs ([`packs_best`]), and
+//! [`unpack_best`] turns them back into the same best-two state; only the index kept for a
+//! tie on the best score may differ, and a tie fails the ratio test, so the matches are
+//! the same.
 
 use std::sync::OnceLock;
 
@@ -256,6 +260,9 @@ pub(crate) struct IntTile<'a> {
     pub first_index: u32,
     /// I8 descriptors: the db side is signed (operands of `vpdpbusd` swap).
     pub db_signed: bool,
+    /// `corrections` are packed ([`pack_corrections`]) and `best` holds packed scores: the
+    /// AVX-512 VNNI kernel's form when [`packs_best`]; false for every other kernel.
+    pub packed: bool,
     /// Bytes the kernel pulls into the L2 cache while it works on this tile (the next tile
     /// or the next image's first one), so that the next tile's first pass does not wait on
     /// memory. A hint only: any slice, possibly empty; never changes a result.
@@ -303,6 +310,59 @@ pub(crate) fn scalar_correction(row: &[u8], signed: bool, sum_factor: i32) -> i3
     norm + sum_factor * sum
 }
 
+/// Largest descriptor dimension whose packed scores fit i32 (see [`packs_best`]).
+pub(crate) const PACKED_MAX_DIM: usize = 512;
+
+/// Bits of a packed score that hold the db row's position (`row mod 16`).
+const PACKED_BITS: u32 = 4;
+
+/// Whether `kernel` tracks packed scores at `dim`: `16 s + (15 - row mod 16)` in place of
+/// the score `s`, so that the best-two update is a shift, a subtraction and three min/max
+/// per db row (the plain one adds a compare, an index broadcast and a mask move), and the
+/// best's index follows from one mask move per block of rows (whose rows have distinct
+/// `row mod 16`, blocks being at most 16 rows). Packed scores order as scores do, ties broken by
+/// position; the two largest packed scores hold the two largest scores. Only AVX-512 VNNI
+/// does this (the AMX kernel's tiles share the plain form with its VNNI remainder), up to
+/// [`PACKED_MAX_DIM`]: there `|s| <= 3 * 512 * 255^2 < 2^27` and every intermediate
+/// (`32 acc`, `16 c_j`) fits i32.
+pub(crate) fn packs_best(kernel: Kernel, dim: usize) -> bool {
+    kernel == Kernel::Avx512Vnni && dim <= PACKED_MAX_DIM
+}
+
+/// Turns the corrections `c_j` of a tile starting at db row `first_index` into the packed
+/// kernel's `16 c_j - 15 + (row mod 16)`, so that `32 acc - c'_j = 16 s + (15 - row mod 16)`.
+///
+/// Panics (programmer error) if a packed correction overflows i32 (`dim` beyond
+/// [`PACKED_MAX_DIM`]).
+pub(crate) fn pack_corrections(first_index: u32, corrections: &mut [i32]) {
+    let lowest = (1 << PACKED_BITS) - 1;
+    for (row, c) in (first_index..).zip(corrections.iter_mut()) {
+        let position = (row & lowest) as i32;
+        *c = c
+            .checked_mul(1 << PACKED_BITS)
+            .and_then(|c| c.checked_add(position - lowest as i32))
+            .expect("packed corrections need dim <= PACKED_MAX_DIM");
+    }
+}
+
+/// Turns the packed best-two state of `lanes` lanes ([`packs_best`]) back into scores and
+/// db indices: `index1` holds the first row of the block where the best last rose, the
+/// best's low bits the row's position within it.
+pub(crate) fn unpack_best(best: &mut BestInt<'_>, lanes: usize) {
+    let lowest = (1u32 << PACKED_BITS) - 1;
+    for ((b1, b2), index) in best.best1[..lanes].iter_mut().zip(&mut best.best2[..lanes]).zip(&mut best.index1[..lanes])
+    {
+        if *b1 != i32::MIN {
+            let position = lowest - (*b1 as u32 & lowest);
+            *index += position.wrapping_sub(*index) & lowest;
+            *b1 >>= PACKED_BITS;
+        }
+        if *b2 != i32::MIN {
+            *b2 >>= PACKED_BITS;
+        }
+    }
+}
+
 /// Updates `best` (lanes `0..groups * lanes`) with one integer db tile.
 ///
 /// `query` is the prepared query of the kernel's layout (`query_bytes` for VNNI and NEON,
@@ -328,6 +388,7 @@ pub(crate) fn int_tile(
     assert!(tile.corrections.len() >= tile.count);
     assert!(u32::try_from(tile.count).is_ok_and(|c| tile.first_index.checked_add(c).is_some()));
     assert!(tile.first_index as usize + tile.count <= i32::MAX as usize);
+    assert_eq!(tile.packed, packs_best(kernel, dim), "packed tiles are the VNNI kernel's");
     match kernel {
         Kernel::Scalar => unreachable!("the scalar path does not use int_tile"),
         #[cfg(target_arch = "x86_64")]
@@ -358,6 +419,7 @@ pub(crate) fn int_tile(
                     corrections: &tile.corrections[done..],
                     first_index: tile.first_index + done as u32,
                     db_signed: tile.db_signed,
+                    packed: false,
                     prefetch: &[],
                 };
                 // SAFETY: as for `Kernel::Avx512Vnni` (AMX implies its features), on the
@@ -665,22 +727,27 @@ mod x86 {
         best: &mut BestInt<'_>,
     ) {
         // Runs of 4 query groups x 6 db rows (24 accumulators); a shorter last run trades
-        // query groups for db rows so that about 24 accumulators stay in flight.
+        // query groups for db rows so that about 24 accumulators stay in flight. Plain
+        // (unpacked) scores, which only AMX's last rows and dimensions beyond
+        // `PACKED_MAX_DIM` use, run one group at a time: one body per monomorphisation keeps
+        // LLVM unrolling the update, so the accumulators stay in registers.
         let mut group = 0;
         let mut first_run = true;
         while group < groups {
-            let run = (groups - group).min(QUERY_GROUPS);
+            let run = if tile.packed { (groups - group).min(QUERY_GROUPS) } else { 1 };
             let prefetch = if first_run { tile.prefetch } else { &[] };
             first_run = false;
-            let run_kernel: VnniGroups = match (run, tile.db_signed) {
-                (4, false) => vnni_groups::<4, 6, false>,
-                (4, true) => vnni_groups::<4, 6, true>,
-                (3, false) => vnni_groups::<3, 8, false>,
-                (3, true) => vnni_groups::<3, 8, true>,
-                (2, false) => vnni_groups::<2, 12, false>,
-                (2, true) => vnni_groups::<2, 12, true>,
-                (_, false) => vnni_groups::<1, 16, false>,
-                (_, true) => vnni_groups::<1, 16, true>,
+            let run_kernel: VnniGroups = match (tile.packed, run, tile.db_signed) {
+                (true, 4, false) => vnni_groups::<4, 6, false, true>,
+                (true, 4, true) => vnni_groups::<4, 6, true, true>,
+                (true, 3, false) => vnni_groups::<3, 8, false, true>,
+                (true, 3, true) => vnni_groups::<3, 8, true, true>,
+                (true, 2, false) => vnni_groups::<2, 12, false, true>,
+                (true, 2, true) => vnni_groups::<2, 12, true, true>,
+                (true, _, false) => vnni_groups::<1, 16, false, true>,
+                (true, _, true) => vnni_groups::<1, 16, true, true>,
+                (false, _, false) => vnni_groups::<1, 16, false, false>,
+                (false, _, true) => vnni_groups::<1, 16, true, false>,
             };
             // SAFETY: groups `group..group + run` are within `groups` (caller's bounds), and
             // the CPU has the features (the caller's contract).
@@ -712,10 +779,10 @@ mod x86 {
     /// the last `tile.count % D` rows run as one narrower block.
     ///
     /// # Safety
-    /// As [`vnni_tile`], with `group + Q <= groups`.
+    /// As [`vnni_tile`], with `group + Q <= groups`, and `PACKED == tile.packed`.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-    unsafe fn vnni_groups<const Q: usize, const D: usize, const SIGNED_DB: bool>(
+    unsafe fn vnni_groups<const Q: usize, const D: usize, const SIGNED_DB: bool, const PACKED: bool>(
         query: &[u8],
         group: usize,
         chunks: usize,
@@ -731,7 +798,7 @@ mod x86 {
         for block in 0..blocks {
             prefetch_lines(prefetch, block * lines_per_block, lines_per_block);
             // SAFETY: rows `j..j + D` are within `tile.count`; query groups in bounds.
-            unsafe { vnni_block::<Q, D, SIGNED_DB>(&query_base, group, chunks, dim, j, tile, best) };
+            unsafe { vnni_block::<Q, D, SIGNED_DB, PACKED>(&query_base, group, chunks, dim, j, tile, best) };
             j += D;
         }
         if blocks == 0 {
@@ -742,7 +809,7 @@ mod x86 {
                 match tile.count - j {
                     0 => {}
                     // SAFETY: rows `j..j + r` are exactly the tile's last rows.
-                    $($r => unsafe { vnni_block::<Q, $r, SIGNED_DB>(&query_base, group, chunks, dim, j, tile, best) },)*
+                    $($r => unsafe { vnni_block::<Q, $r, SIGNED_DB, PACKED>(&query_base, group, chunks, dim, j, tile, best) },)*
                     _ => unreachable!("the tail is shorter than D <= 16"),
                 }
             };
@@ -757,7 +824,7 @@ mod x86 {
     /// `group + g`'s `chunks * 64` bytes.
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-    unsafe fn vnni_block<const Q: usize, const D: usize, const SIGNED_DB: bool>(
+    unsafe fn vnni_block<const Q: usize, const D: usize, const SIGNED_DB: bool, const PACKED: bool>(
         query_base: &[*const u8; Q],
         group: usize,
         chunks: usize,
@@ -788,6 +855,27 @@ mod x86 {
                     };
                 }
             }
+        }
+        if PACKED {
+            // Packed scores (see `packs_best`): 32 acc - c'_j = 16 s + (15 - row mod 16).
+            for g in 0..Q {
+                let lane0 = (group + g) * 16;
+                let (mut b1, mut b2) = (load512(best.best1, lane0), load512(best.best2, lane0));
+                for d in 0..D {
+                    let c = _mm512_set1_epi32(tile.corrections[j + d]);
+                    let s = _mm512_sub_epi32(_mm512_slli_epi32::<5>(acc[g][d]), c);
+                    b2 = _mm512_max_epi32(b2, _mm512_min_epi32(b1, s));
+                    b1 = _mm512_max_epi32(b1, s);
+                }
+                // Against the stored best (not a register kept live through the block).
+                let rose = _mm512_cmpneq_epi32_mask(b1, load512(best.best1, lane0));
+                let block = _mm512_set1_epi32((tile.first_index as usize + j) as i32);
+                let i1 = _mm512_mask_mov_epi32(load512(best.index1, lane0), rose, block);
+                store512(best.best1, lane0, b1);
+                store512(best.best2, lane0, b2);
+                store512(best.index1, lane0, i1);
+            }
+            return;
         }
         for g in 0..Q {
             let lane0 = (group + g) * 16;
@@ -1340,6 +1428,40 @@ mod x86 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The packed form's bounds at `PACKED_MAX_DIM` (U8 and I8 elements up to 255 in
+    /// magnitude, the VNNI offsets of 128), and scores at those bounds and at every position
+    /// of a block unpack to themselves and the row they came from.
+    #[test]
+    fn packed_scores_fit_and_unpack_to_score_and_row() {
+        let dim = PACKED_MAX_DIM as i64;
+        let (max_dot, max_norm, max_acc) = (dim * 255 * 255, dim * 255 * 255, dim * 255 * 128);
+        let max_score = 2 * max_dot + max_norm; // |2 a.b - |b|^2|
+        let max_correction = max_norm + 256 * dim * 255; // |c_j| = ||b|^2 + f sum(b)|
+        for bound in [16 * max_score + 15, 32 * max_acc, 16 * max_correction + 15] {
+            assert!(bound <= i64::from(i32::MAX), "{bound}");
+        }
+        let max_score = max_score as i32;
+        for first_index in [0u32, 256, 512 + 240] {
+            for (score, d) in [(max_score, 0u32), (-max_score, 15), (0, 7), (-1, 3), (1, 12)] {
+                let block = first_index + 16 * 3;
+                let row = block + d;
+                let mut correction = [0i32; 1];
+                pack_corrections(row, &mut correction);
+                // The kernel's `32 acc - c'_j` for a row with `c_j = 0` and `2 acc = score`.
+                let packed = 16 * score + (15 - (row & 15) as i32);
+                assert_eq!(packed, 16 * score - correction[0]);
+                let (mut b1, mut b2, mut i1) = ([packed], [packed - 16], [block]);
+                unpack_best(&mut BestInt { best1: &mut b1, best2: &mut b2, index1: &mut i1 }, 1);
+                assert_eq!((b1[0], b2[0], i1[0]), (score, score - 1, row), "score {score} row {row}");
+            }
+        }
+        // Packed scores order as scores do; equal scores by position, so a tie leaves
+        // best2 == best1.
+        let pack = |score: i32, row: u32| 16 * score + (15 - (row & 15) as i32);
+        assert!(pack(5, 15) > pack(4, 0));
+        assert!(pack(5, 1) > pack(5, 2));
+    }
 
     /// Several queries at once give, on every kernel, the bits of the scalar reference one
     /// query at a time: tails of every length, rows shorter than one vector.
