@@ -727,10 +727,11 @@ mod x86 {
         best: &mut BestInt<'_>,
     ) {
         // Runs of 4 query groups x 6 db rows (24 accumulators); a shorter last run trades
-        // query groups for db rows so that about 24 accumulators stay in flight. Plain
-        // (unpacked) scores, which only AMX's last rows and dimensions beyond
-        // `PACKED_MAX_DIM` use, run one group at a time: one body per monomorphisation keeps
-        // LLVM unrolling the update, so the accumulators stay in registers.
+        // query groups for db rows so that about 24 accumulators stay in flight. Each score
+        // form is its own monomorphisation: with both in one body LLVM did not unroll the
+        // update, and the accumulators went through a stack array. Plain scores, which only
+        // AMX's last rows and dimensions beyond `PACKED_MAX_DIM` use, run one group at a
+        // time, which keeps their monomorphisations few.
         let mut group = 0;
         let mut first_run = true;
         while group < groups {
