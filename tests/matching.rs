@@ -318,6 +318,33 @@ fn large_image_crosses_tiles() {
     assert!(!got.is_empty() && got.len() < 100, "ratio test both accepts and rejects");
 }
 
+/// Low-entropy descriptors (elements 0..=2) over three tiles: many db rows at exactly
+/// the query's nearest distance and many one unit of squared distance apart, in every
+/// position of a block and in different tiles. This is where the AVX-512 VNNI kernel's
+/// packed scores must keep the order of the plain ones (scores one apart stay ordered when
+/// packed), and where a tie must fail the ratio test whichever row it keeps. Every kernel
+/// equals scalar and the brute force.
+#[test]
+fn near_ties_across_blocks_and_tiles_agree() {
+    let mut rng = SplitMix64::new(71);
+    for kind in [DescriptorKind::U8, DescriptorKind::I8] {
+        for (dim, n_db) in [(16, 600), (32, 531), (128, 300)] {
+            let n_query = 90;
+            let low = |rng: &mut SplitMix64, n: usize| (0..n * dim).map(|_| rng.below(3) as u8).collect::<Vec<_>>();
+            let (query, db) = (low(&mut rng, n_query), low(&mut rng, n_db));
+            for ratio in [1.0f32, 0.99, 0.9] {
+                let context = format!("{kind:?} dim {dim} ndb {n_db} near ties, ratio {ratio}");
+                let got = assert_all_kernels_agree(kind, dim, &query, n_query, &db, n_db, ratio, &context);
+                assert_eq!(got, brute_force(kind, dim, &query, n_query, &db, n_db, ratio), "{context}");
+                if ratio == 1.0 {
+                    // Ties (rejected) and near ties (accepted) both occur.
+                    assert!(!got.is_empty() && got.len() < n_query, "{context}: {} accepted", got.len());
+                }
+            }
+        }
+    }
+}
+
 /// The register tiles of the SIMD kernels: runs of 1 to 4 query groups (16, 8 or 4 lanes
 /// each, the last partly padding) against db blocks of 4 to 16 rows with every tail length,
 /// and db counts around the 256-row tile boundary. Every kernel must equal the scalar path

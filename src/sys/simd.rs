@@ -864,7 +864,7 @@ mod x86 {
                 let (mut b1, mut b2) = (load512(best.best1, lane0), load512(best.best2, lane0));
                 for d in 0..D {
                     let c = _mm512_set1_epi32(tile.corrections[j + d]);
-                    let s = _mm512_sub_epi32(_mm512_slli_epi32::<5>(acc[g][d]), c);
+                    let s = _mm512_sub_epi32(_mm512_slli_epi32::<{ super::PACKED_BITS + 1 }>(acc[g][d]), c);
                     b2 = _mm512_max_epi32(b2, _mm512_min_epi32(b1, s));
                     b1 = _mm512_max_epi32(b1, s);
                 }
