@@ -100,7 +100,12 @@ pub fn residual_and_jacobian(
     image_point: DVec2,
     world_point: DVec3,
 ) -> Option<(DVec2, [[f64; 6]; 2])> {
-    let p = *rotation * world_point + translation;
+    camera_point_residual_and_jacobian(*rotation * world_point + translation, image_point)
+}
+
+/// [`residual_and_jacobian`] of the camera-frame point `p = R X + t`.
+#[inline]
+fn camera_point_residual_and_jacobian(p: DVec3, image_point: DVec2) -> Option<(DVec2, [[f64; 6]; 2])> {
     if !(p.z > 1e-12) {
         return None;
     }
@@ -188,15 +193,16 @@ fn levenberg_marquardt<L: RobustLoss>(
         return (*pose, summary);
     }
     let mut current = *pose;
-    let (mut cost, used) = problem.summed_cost(&current, loss, summation);
+    let initial = problem.summed_evaluation(&current, loss, summation, true);
+    let mut cost = initial.cost;
     summary.initial_cost = cost;
     summary.final_cost = cost;
-    summary.num_used = used;
-    if used == 0 {
+    summary.num_used = initial.used;
+    if initial.used == 0 {
         return (current, summary);
     }
     let mut lambda = opts.initial_lambda;
-    let mut normal = problem.summed_normal_equations(&current, loss, summation);
+    let mut normal = initial.normal;
     while summary.iterations < opts.max_iterations {
         summary.iterations += 1;
         let (h, g) = normal;
@@ -218,17 +224,21 @@ fn levenberg_marquardt<L: RobustLoss>(
         let step = -chol.solve(&g);
         let delta = [step[0], step[1], step[2], step[3], step[4], step[5]];
         let candidate = apply_update(&current, &delta);
-        let (new_cost, _) = problem.summed_cost(&candidate, loss, summation);
-        if new_cost.is_finite() && new_cost < cost {
+        // The candidate's normal equations serve only a next step from it: none after the
+        // last iteration or once accepting it meets the step tolerance. Where they may
+        // serve, one pass over the correspondences gives them with the cost.
+        let converges = step.norm() < opts.step_tolerance * (1.0 + candidate.translation.length());
+        let wanted = summary.iterations < opts.max_iterations && !converges;
+        let evaluation = problem.summed_evaluation(&candidate, loss, summation, wanted);
+        if evaluation.cost.is_finite() && evaluation.cost < cost {
             current = candidate;
-            cost = new_cost;
+            cost = evaluation.cost;
             lambda = (lambda * 0.1).max(1e-12);
-            let step_norm = step.norm();
-            if step_norm < opts.step_tolerance * (1.0 + current.translation.length()) {
+            if converges {
                 summary.converged = true;
                 break;
             }
-            normal = problem.summed_normal_equations(&current, loss, summation);
+            normal = evaluation.normal;
         } else {
             lambda *= 10.0;
             if lambda > 1e12 || step.norm() < opts.step_tolerance {
@@ -304,25 +314,24 @@ impl<'a> Problem<'a> {
         both_halves(workers, |half| f(&halves[half]))
     }
 
-    fn summed_cost<L: RobustLoss>(&self, pose: &Pose, loss: &L, summation: &mut Summation<'_>) -> (f64, u32) {
-        if let Summation::Whole = summation {
-            return self.cost(pose, loss);
-        }
-        let [(a, used_a), (b, used_b)] = self.on_halves(summation, |half| half.cost(pose, loss));
-        (a + b, used_a + used_b)
-    }
-
-    fn summed_normal_equations<L: RobustLoss>(
+    /// The cost at `pose` and, when `with_normal_equations`, the normal equations there,
+    /// summed as `summation` says.
+    fn summed_evaluation<L: RobustLoss>(
         &self,
         pose: &Pose,
         loss: &L,
         summation: &mut Summation<'_>,
-    ) -> (Matrix6<f64>, Vector6<f64>) {
+        with_normal_equations: bool,
+    ) -> Evaluation {
         if let Summation::Whole = summation {
-            return self.normal_equations(pose, loss);
+            return self.evaluation(pose, loss, with_normal_equations);
         }
-        let [(h_a, g_a), (h_b, g_b)] = self.on_halves(summation, |half| half.normal_equations(pose, loss));
-        (h_a + h_b, g_a + g_b)
+        let [a, b] = self.on_halves(summation, |half| half.evaluation(pose, loss, with_normal_equations));
+        Evaluation {
+            cost: a.cost + b.cost,
+            used: a.used + b.used,
+            normal: (a.normal.0 + b.normal.0, a.normal.1 + b.normal.1),
+        }
     }
 
     /// Calls `f(index, weight)` for each usable correspondence.
@@ -360,33 +369,33 @@ impl<'a> Problem<'a> {
         }
     }
 
-    fn cost<L: RobustLoss>(&self, pose: &Pose, loss: &L) -> (f64, u32) {
+    /// The robust cost at `pose` and the correspondences it counts, and, when
+    /// `with_normal_equations`, the Gauss-Newton normal equations `(J^T W J, J^T W r)`
+    /// there (zero otherwise), in one pass: the projections are shared, every sum is taken
+    /// in index order as a pass of its own would.
+    fn evaluation<L: RobustLoss>(&self, pose: &Pose, loss: &L, with_normal_equations: bool) -> Evaluation {
         let r = pose.rotation_matrix();
         let t = pose.translation;
         let mut cost = 0.0;
         let mut used = 0;
-        self.for_each(|i, w| {
-            let p = r * self.world_points[i] + t;
-            if p.z > 1e-12 {
-                let e = DVec2::new(p.x / p.z, p.y / p.z) - self.image_points[i];
-                let r2 = e.length_squared();
-                if r2.is_finite() {
-                    cost += w * loss.loss(r2);
-                    used += 1;
-                }
-            }
-        });
-        (cost, used)
-    }
-
-    fn normal_equations<L: RobustLoss>(&self, pose: &Pose, loss: &L) -> (Matrix6<f64>, Vector6<f64>) {
-        let r = pose.rotation_matrix();
-        let t = pose.translation;
         // Plain arrays in the hot loop (no index checks); upper triangle only.
         let mut h = [[0.0f64; 6]; 6];
         let mut g = [0.0f64; 6];
         self.for_each(|i, w| {
-            if let Some((res, jac)) = residual_and_jacobian(&r, t, self.image_points[i], self.world_points[i]) {
+            let p = r * self.world_points[i] + t;
+            if !(p.z > 1e-12) {
+                return;
+            }
+            let e = DVec2::new(p.x / p.z, p.y / p.z) - self.image_points[i];
+            let r2 = e.length_squared();
+            if r2.is_finite() {
+                cost += w * loss.loss(r2);
+                used += 1;
+            }
+            if !with_normal_equations {
+                return;
+            }
+            if let Some((res, jac)) = camera_point_residual_and_jacobian(p, self.image_points[i]) {
                 let weight = w * loss.weight(res.length_squared());
                 for (row, rv) in jac.iter().zip([res.x, res.y]) {
                     for a in 0..6 {
@@ -400,8 +409,15 @@ impl<'a> Problem<'a> {
             }
         });
         let hm = Matrix6::from_fn(|a, b| if a <= b { h[a][b] } else { h[b][a] });
-        (hm, Vector6::from_column_slice(&g))
+        Evaluation { cost, used, normal: (hm, Vector6::from_column_slice(&g)) }
     }
+}
+
+/// What one pass over a problem's correspondences gives: see [`Problem::evaluation`].
+struct Evaluation {
+    cost: f64,
+    used: u32,
+    normal: (Matrix6<f64>, Vector6<f64>),
 }
 
 #[cfg(test)]
@@ -463,6 +479,67 @@ mod tests {
         assert!(refined.rotation_error_deg(&truth) < 1e-8 && refined.position_error(&truth) < 1e-8);
         let (refined, _) = refine_pose(&start, &image, &world, None, &CauchyLoss::new(0.01), &RefineOptions::default());
         assert!(refined.position_error(&truth) < 1e-8);
+    }
+
+    /// The cost and the normal equations as two passes of their own would sum them: the
+    /// one-pass evaluation must give the same numbers, bit for bit.
+    fn two_pass_reference(problem: &Problem<'_>, pose: &Pose, loss: &CauchyLoss) -> Evaluation {
+        let (r, t) = (pose.rotation_matrix(), pose.translation);
+        let (mut cost, mut used) = (0.0, 0);
+        problem.for_each(|i, w| {
+            let p = r * problem.world_points[i] + t;
+            if p.z > 1e-12 {
+                let r2 = (DVec2::new(p.x / p.z, p.y / p.z) - problem.image_points[i]).length_squared();
+                if r2.is_finite() {
+                    cost += w * loss.loss(r2);
+                    used += 1;
+                }
+            }
+        });
+        let (mut h, mut g) = ([[0.0f64; 6]; 6], [0.0f64; 6]);
+        problem.for_each(|i, w| {
+            let Some((res, jac)) = residual_and_jacobian(&r, t, problem.image_points[i], problem.world_points[i])
+            else {
+                return;
+            };
+            let weight = w * loss.weight(res.length_squared());
+            for (row, rv) in jac.iter().zip([res.x, res.y]) {
+                for a in 0..6 {
+                    g[a] += weight * row[a] * rv;
+                    for b in a..6 {
+                        h[a][b] += weight * row[a] * row[b];
+                    }
+                }
+            }
+        });
+        let hm = Matrix6::from_fn(|a, b| if a <= b { h[a][b] } else { h[b][a] });
+        Evaluation { cost, used, normal: (hm, Vector6::from_column_slice(&g)) }
+    }
+
+    #[test]
+    fn one_pass_evaluation_sums_as_two_passes() {
+        let mut rng = SplitMix64::new(5);
+        let pose = Pose::new(DQuat::from_rotation_y(0.3), DVec3::new(0.2, -0.1, 1.5));
+        let (mut image, mut world) = (Vec::new(), Vec::new());
+        for k in 0..300 {
+            // Every seventh point behind the camera, so that some are skipped.
+            let z = if k % 7 == 0 { -2.0 } else { 2.0 + 5.0 * rng.next_f64() };
+            world.push(pose.inverse().transform(DVec3::new(rng.normal(), rng.normal(), z)));
+            image.push(DVec2::new(rng.normal() * 0.3, rng.normal() * 0.3));
+        }
+        let weights: Vec<f64> = (0..world.len()).map(|k| if k % 5 == 0 { 0.0 } else { rng.next_f64() }).collect();
+        let indices: Vec<u32> = (0..world.len() as u32).rev().filter(|i| i % 3 != 0).collect();
+        let loss = CauchyLoss::new(0.05);
+        for (weights, indices) in [(None, None), (Some(&weights[..]), Some(&indices[..]))] {
+            let problem = Problem { image_points: &image, world_points: &world, weights, indices };
+            let reference = two_pass_reference(&problem, &pose, &loss);
+            let both = problem.evaluation(&pose, &loss, true);
+            let cost_only = problem.evaluation(&pose, &loss, false);
+            assert!(reference.used > 0 && reference.used < world.len() as u32);
+            assert_eq!((both.cost.to_bits(), both.used), (reference.cost.to_bits(), reference.used));
+            assert_eq!((cost_only.cost.to_bits(), cost_only.used), (reference.cost.to_bits(), reference.used));
+            assert_eq!(both.normal, reference.normal, "the normal equations, bit for bit");
+        }
     }
 
     #[test]

@@ -7,6 +7,7 @@ use std::time::Instant;
 use crate::geometry::refine::{RefineOptions, Summation, refine_pose_summed};
 use crate::geometry::{Camera, CauchyLoss, Pose, pose_covariance};
 use crate::map::Map;
+use crate::pipeline::candidates::Match2D3D;
 use crate::pipeline::config::{LocalizerConfig, Mode};
 use crate::pipeline::integrity::{self, Evidence, SecondMode, Status};
 use crate::pipeline::pooling::Pool;
@@ -41,15 +42,21 @@ pub(super) struct FinalStage {
     ransac: AbsolutePoseRansac,
     /// Indices (into the pool) of the distinct inliers the refinement uses.
     inliers: Vec<u32>,
+    /// `keep_distinct_inliers`' sort keys: keypoint, map point and pool index, one each.
+    distinct_keys: Vec<u128>,
 }
 
 impl FinalStage {
     pub(super) fn with_capacity(capacity: usize) -> Self {
-        Self { ransac: AbsolutePoseRansac::with_capacity(capacity), inliers: Vec::with_capacity(capacity) }
+        Self {
+            ransac: AbsolutePoseRansac::with_capacity(capacity),
+            inliers: Vec::with_capacity(capacity),
+            distinct_keys: Vec::with_capacity(capacity),
+        }
     }
 
     pub(super) fn workspace_bytes(&self) -> usize {
-        self.ransac.workspace_bytes() + self.inliers.capacity() * 4
+        self.ransac.workspace_bytes() + self.inliers.capacity() * 4 + self.distinct_keys.capacity() * 16
     }
 
     /// The evidence for the refined final pose `refined` (local frame), its covariance,
@@ -235,11 +242,19 @@ impl FinalStage {
         Some((self.refine_on_inliers(config, pool, focal_px, pose, workers), pooled))
     }
 
-    /// Keeps one of each distinct (keypoint, map point) among `self.inliers`.
+    /// Keeps one of each distinct (keypoint, map point) among `self.inliers`: the one of
+    /// lowest pool index, in (keypoint, map point) order. The sort runs on keys packing
+    /// pair and index, not on indices compared through the pool: up to 19,000 inliers at
+    /// the city world's tail, where every indirect comparison missed the cache.
     fn keep_distinct_inliers(&mut self, pool: &Pool) {
-        let pairs = &pool.pairs;
-        self.inliers.sort_unstable_by_key(|&i| (pairs[i as usize], i));
-        self.inliers.dedup_by_key(|i| pairs[*i as usize]);
+        let key = |m: &Match2D3D, i: u32| (u128::from(m.keypoint) << 64) | (u128::from(m.point) << 32) | u128::from(i);
+        self.distinct_keys.clear();
+        // At most the inliers' number, within the capacity: never reallocates.
+        self.distinct_keys.extend(self.inliers.iter().filter_map(|&i| pool.pairs.get(i as usize).map(|m| key(m, i))));
+        self.distinct_keys.sort_unstable();
+        self.distinct_keys.dedup_by_key(|k| *k >> 32);
+        self.inliers.clear();
+        self.inliers.extend(self.distinct_keys.iter().map(|&k| k as u32));
     }
 
     /// The refinement on the distinct pool indices in `self.inliers`.
@@ -264,5 +279,27 @@ impl FinalStage {
             &mut Summation::Halves(workers),
         );
         refined
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distinct_inliers_keep_the_lowest_index_of_each_pair_in_pair_order() {
+        let mut pool = Pool::with_capacity(16);
+        let pairs = [(3, 7), (1, 9), (3, 7), (1, 2), (u32::MAX, u32::MAX), (1, 9), (0, 5), (3, 6)];
+        pool.pairs.extend(pairs.iter().map(|&(keypoint, point)| Match2D3D { keypoint, point }));
+        let mut stage = FinalStage::with_capacity(16);
+        stage.inliers.extend([7, 5, 2, 0, 1, 3, 4, 6]);
+        stage.keep_distinct_inliers(&pool);
+        // (0, 5) at 6, (1, 2) at 3, (1, 9) at 1 and 5, (3, 6) at 7, (3, 7) at 0 and 2, (max, max) at 4.
+        assert_eq!(stage.inliers, [6, 3, 1, 7, 0, 4]);
+        // As the sort of indices by (pair, index) and a dedup by pair did.
+        let mut expected: Vec<u32> = (0..pairs.len() as u32).collect();
+        expected.sort_unstable_by_key(|&i| (pool.pairs[i as usize], i));
+        expected.dedup_by_key(|i| pool.pairs[*i as usize]);
+        assert_eq!(stage.inliers, expected);
     }
 }
