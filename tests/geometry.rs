@@ -112,6 +112,43 @@ fn camera_rejects_bad_points() {
     assert!(cam.normalized_from_pixel(DVec2::new(1e6, 1e6)).is_none());
 }
 
+#[test]
+fn column_bounds_hold_for_the_cameras_that_have_them() {
+    // Every fixture camera (pycolmap's models) that has bounds: a point beyond them, at any
+    // row and depth, projects outside the image's columns; one just inside may not.
+    let mut rng = SplitMix64::new(21);
+    let mut bounded = 0;
+    for f in load_camera_fixtures() {
+        let cam = f.camera;
+        let Some([x_lo, x_hi]) = cam.column_bounds() else { continue };
+        bounded += 1;
+        assert!(x_lo < 0.0 && x_hi > 0.0, "{cam:?}");
+        for _ in 0..2_000 {
+            let (y, z) = (rng.normal() * 2.0, 0.1 + 50.0 * rng.next_f64());
+            let beyond = 1.0 + 3.0 * rng.next_f64();
+            for x in [x_lo * beyond, x_hi * beyond] {
+                let Some(px) = cam.project(DVec3::new(x * z, y * z, z)) else { continue };
+                assert!(px.x < 0.0 || px.x >= f64::from(cam.width), "{cam:?}: x/z {x} lands at {px}");
+            }
+        }
+    }
+    assert!(bounded > 0, "no fixture camera has column bounds");
+    let camera = |model, params: &[f64]| Camera::new(model, 640, 480, params).unwrap();
+    // Exactly the pinhole's edges.
+    let pinhole = camera(CameraModelId::Pinhole, &[400.0, 410.0, 300.0, 250.0]);
+    assert_eq!(pinhole.column_bounds(), Some([-300.0 / 400.0, 340.0 / 400.0]));
+    // Pincushion keeps them; barrel, tangential and fisheye terms, or a principal point
+    // outside the image, have none.
+    assert!(camera(CameraModelId::Radial, &[400.0, 320.0, 240.0, 0.1, 0.0]).column_bounds().is_some());
+    assert!(camera(CameraModelId::SimpleRadial, &[400.0, 320.0, 240.0, -0.01]).column_bounds().is_none());
+    assert!(camera(CameraModelId::Radial, &[400.0, 320.0, 240.0, 0.1, -1e-3]).column_bounds().is_none());
+    let opencv = camera(CameraModelId::OpenCv, &[400.0, 400.0, 320.0, 240.0, 0.0, 0.0, 0.0, 0.0]);
+    assert!(opencv.column_bounds().is_none());
+    assert!(camera(CameraModelId::SimpleRadialFisheye, &[400.0, 320.0, 240.0, 0.0]).column_bounds().is_none());
+    assert!(camera(CameraModelId::SimplePinhole, &[400.0, 640.0, 240.0]).column_bounds().is_none());
+    assert!(camera(CameraModelId::SimplePinhole, &[400.0, -1.0, 240.0]).column_bounds().is_none());
+}
+
 // ---------------------------------------------------------------------------------------
 // P3P, refinement and RANSAC on generated problems
 

@@ -1,15 +1,16 @@
 //! The semantic score's walk over the map (`visit_visible_points`) skips grid cells that
-//! lie behind the camera. These tests hold it to the plain walk, which tests every point
-//! of every cell near the camera: the same points visited in the same order, the same
-//! count of tested points, and the same budget cut, for cameras looking in every
-//! direction on the tiny world.
+//! lie wholly outside the view: behind the camera, or beyond its image's left or right
+//! edge. These tests hold it to the plain walk, which tests every point of every cell near
+//! the camera: the same points visited in the same order, the same count of tested points,
+//! and the same budget cut, for cameras looking in every direction on the tiny world, with
+//! and without distortion.
 
 mod common;
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use glam::{DQuat, DVec3, Mat3, Vec3};
-use semloc::geometry::{Camera, Pose};
+use semloc::geometry::{Camera, CameraModelId, Pose};
 use semloc::map::layout::{MapMeta, PointRecord};
 use semloc::map::{Map, MappedFile};
 use semloc::rng::SplitMix64;
@@ -127,6 +128,55 @@ fn on_the_tiny_world(test: impl FnOnce(&Scene<'_>, &Map<MappedFile>)) {
         radius: map.meta().max_d_max.get(),
     };
     test(&scene, &map);
+}
+
+/// The query's camera and variants that move the image's left and right edges, each
+/// with whether [`Camera::column_bounds`] bounds it: a narrow pinhole with its principal
+/// point off centre, pincushion distortion (bounded), barrel distortion and tangential
+/// terms (not bounded: the walk culls only what lies behind them).
+fn cameras(query: &Camera) -> Vec<(Camera, bool)> {
+    let (w, h) = (query.width, query.height);
+    let (wf, hf) = (f64::from(w), f64::from(h));
+    let f = query.focal_xy()[0];
+    let camera = |model, params: &[f64]| Camera::new(model, w, h, params).expect("camera");
+    vec![
+        (*query, query.column_bounds().is_some()),
+        (camera(CameraModelId::Pinhole, &[2.5 * f, 2.0 * f, 0.3 * wf, 0.6 * hf]), true),
+        (camera(CameraModelId::SimpleRadial, &[0.6 * f, 0.5 * wf, 0.5 * hf, 0.4]), true),
+        (camera(CameraModelId::Radial, &[0.8 * f, 0.7 * wf, 0.5 * hf, 0.1, 0.05]), true),
+        (camera(CameraModelId::SimpleRadial, &[0.6 * f, 0.5 * wf, 0.5 * hf, -0.2]), false),
+        (camera(CameraModelId::OpenCv, &[f, f, 0.5 * wf, 0.5 * hf, 0.01, 0.0, 0.001, 0.0]), false),
+    ]
+}
+
+#[test]
+fn the_culled_walk_visits_what_the_plain_walk_visits_for_every_camera() {
+    on_the_tiny_world(|scene, map| {
+        let mut rng = SplitMix64::for_stream(11, 0);
+        for (camera, bounded) in cameras(scene.camera) {
+            assert_eq!(camera.column_bounds().is_some(), bounded, "{camera:?}");
+            let scene = Scene { camera: &camera, ..*scene };
+            let mut visited = 0;
+            for image in map.images().iter().step_by(5) {
+                let pose = image.pose().expect("database pose");
+                let centre = pose.center();
+                let mut rotations = vec![pose.rotation];
+                for quarter in 1..4 {
+                    rotations.push(DQuat::from_rotation_y(f64::from(quarter) * FRAC_PI_2) * pose.rotation);
+                }
+                rotations.push(DQuat::from_axis_angle(random_direction(&mut rng), rng.next_f64() * PI));
+                for rotation in rotations {
+                    let turned = Pose::new(rotation, -(rotation * centre));
+                    for budget in [usize::MAX, 1_000] {
+                        let culled = culled_walk(&scene, &turned, budget);
+                        assert_eq!(culled, plain_walk(&scene, &turned, budget), "{camera:?}, {turned:?}, {budget}");
+                        visited += culled.visits.len();
+                    }
+                }
+            }
+            assert!(visited > 100, "{camera:?}: the walks visited {visited} points");
+        }
+    });
 }
 
 #[test]

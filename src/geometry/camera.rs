@@ -301,6 +301,29 @@ impl Camera {
         bearing.is_finite().then_some(bearing)
     }
 
+    /// The range `[x_lo, x_hi]` of undistorted normalized `x/z` beyond which no point can
+    /// land in the image's columns: `x/z < x_lo` projects left of column 0 and
+    /// `x/z >= x_hi` at or right of column `width`. Exact where the distortion never pulls
+    /// a point towards the principal point (no distortion, or radial terms all at least
+    /// zero: the column is `fx x (1 + radial) + cx`, at least as far out as the pinhole's)
+    /// and the principal point lies inside the image; `None` for every other camera
+    /// (tangential or fisheye terms, barrel distortion), which the caller must not bound.
+    pub fn column_bounds(&self) -> Option<[f64; 2]> {
+        let radial_terms = match self.model {
+            CameraModelId::SimplePinhole | CameraModelId::Pinhole => 0,
+            CameraModelId::SimpleRadial => 1,
+            CameraModelId::Radial => 2,
+            _ => return None,
+        };
+        let extra = self.extra_params();
+        if extra.iter().take(radial_terms).any(|k| !(*k >= 0.0)) {
+            return None;
+        }
+        let (fx, cx, width) = (self.focal_xy()[0], self.principal_point()[0], f64::from(self.width));
+        let bounds = [-cx / fx, (width - cx) / fx];
+        (fx > 0.0 && cx > 0.0 && cx < width && bounds.iter().all(|b| b.is_finite())).then_some(bounds)
+    }
+
     /// The distortion parameters (COLMAP's "extra params"), in COLMAP order.
     fn extra_params(&self) -> &[f64] {
         let start = match self.model {

@@ -94,8 +94,10 @@ pub fn score_pose(
 ///
 /// Enumerates the grid cells within `radius` (map units, in the ground plane) of the
 /// camera centre, rows nearest the camera first, testing at most `budget` points.
-/// Cells wholly behind the camera are skipped unread: their points could not project, and
-/// they count as tested, so the budget cuts the walk where a walk through them would.
+/// Cells wholly outside the view (behind the camera, or beyond its image's left or right
+/// edge where the camera model bounds them exactly) are skipped unread: their points could
+/// not be visited, and they count as tested, so the budget cuts the walk where a walk
+/// through them would.
 /// Returns `(points tested, whether the budget cut the walk short)`.
 #[allow(clippy::too_many_arguments)]
 pub fn visit_visible_points(
@@ -134,19 +136,21 @@ pub fn visit_visible_points(
         let offset = (k + 1) / 2;
         if k % 2 == 1 { centre_row - offset } else { centre_row + offset }
     };
-    let behind = BehindCamera::new(meta, pose_local, centre64);
+    let out_of_view = OutOfView::new(meta, pose_local, centre64, camera);
     let rows = (v1 - v0 + 1) * 2 + 1;
     for k in 0..rows {
         let iv = row_of(k);
         if iv < v0 || iv > v1 {
             continue;
         }
-        // The row's cells behind the camera form a run at one end; the others, one range.
+        // The row's cells beyond each plane form a run at one end (the bound is monotone
+        // along the row), so those outside the view are runs at the two ends and the
+        // others one range.
         let (mut keep_first, mut keep_last) = (u0, u1);
-        while keep_first <= keep_last && behind.holds(keep_first, iv) {
+        while keep_first <= keep_last && out_of_view.holds(keep_first, iv) {
             keep_first += 1;
         }
-        while keep_last >= keep_first && behind.holds(keep_last, iv) {
+        while keep_last >= keep_first && out_of_view.holds(keep_last, iv) {
             keep_last -= 1;
         }
         let offset = |iu: i64| cells.get((iv * nu + iu) as usize).map(|c| c.get() as usize);
@@ -207,69 +211,91 @@ fn cut_at(budget: usize) -> u32 {
     u32::try_from(budget).unwrap_or(u32::MAX)
 }
 
-/// Which grid cells lie wholly behind the camera: every point in them that passes Eq. (1)
-/// would have `x_cam.z <= 0`, so none can project.
+/// Which grid cells lie wholly outside the camera's view: behind it, or beyond the left
+/// or right edge of its image. Every point in them that passes Eq. (1) would fail the walk's
+/// own tests (`x_cam.z > 0`, then the pixel inside the image), so none can be visited.
 ///
-/// Eq. (1) keeps a point `X` only within `d_max <= max_d_max = D` of the camera centre
-/// `C`. Write the optical axis (the rotation's third row, local frame) as
-/// `a = alpha * axis_u + beta * axis_v + gamma * n` with `n = axis_u x axis_v`; then
-/// `x_cam.z = a . (X - C) = alpha * du + beta * dv + gamma * n . (X - C)`, where `du`,
-/// `dv` are the plane coordinates of `X - C`, and the last term is at most
-/// `|gamma| |n| D`. A cell is culled when the largest `alpha * du + beta * dv` over its
-/// extent (border cells extend to infinity outwards, as points outside the grid are
-/// clamped into them) plus that term is still below `-margin`. The margin covers the
-/// rounding of the single-precision positions, cell bounds and `x_cam`.
-struct BehindCamera {
-    /// `alpha`, `beta`; `None` when the grid's axes are degenerate (nothing is culled).
-    plane: Option<[f64; 2]>,
+/// Each bound is a plane through the camera centre `C`: no point with `a . (X - C) < 0`
+/// can be visited, for a unit normal `a` (local frame). Behind: `a` is the optical axis
+/// (the rotation's third row). Left and right: the rotated `(1, 0, -x_lo)` and
+/// `(-1, 0, x_hi)` of [`Camera::column_bounds`] (`x_cam.x < x_lo x_cam.z` lands left of
+/// the image, `x_cam.x >= x_hi x_cam.z` right of it), only for cameras whose distortion
+/// makes those bounds exact.
+///
+/// Eq. (1) keeps a point `X` only within `d_max <= max_d_max = D` of `C`. Write `a =
+/// alpha * axis_u + beta * axis_v + gamma * n` with `n = axis_u x axis_v`; then
+/// `a . (X - C) = alpha * du + beta * dv + gamma * n . (X - C)`, where `du`, `dv` are the
+/// plane coordinates of `X - C`, and the last term is at most `|gamma| |n| D`. A cell is
+/// culled when, for one of the planes, the largest `alpha * du + beta * dv` over its extent
+/// (border cells extend to infinity outwards, as points outside the grid are clamped into
+/// them) plus that term is still below `-margin`. The margin covers the rounding of the
+/// single-precision positions, cell bounds and `x_cam`.
+struct OutOfView {
+    /// Per plane, `alpha`, `beta` and `|gamma| |n| D + margin`: what a point's height off
+    /// the grid plane can add, plus the rounding margin. Empty when the grid's axes are
+    /// degenerate (nothing is culled).
+    planes: heapless::Vec<([f64; 2], f64), 3>,
     /// `u`, `v` of the camera centre, relative to the grid's corner.
     centre_uv: [f64; 2],
-    /// `|gamma| |n| D + margin`: what a point's height off the grid plane can add to
-    /// `x_cam.z`, plus the rounding margin.
-    slack: f64,
     cell: f64,
     cells: [i64; 2],
 }
 
-impl BehindCamera {
-    fn new(meta: &MapMeta, pose_local: &Pose, centre: DVec3) -> Self {
+impl OutOfView {
+    fn new(meta: &MapMeta, pose_local: &Pose, centre: DVec3, camera: &Camera) -> Self {
         let [axis_u, axis_v] = meta.grid_axes().map(|a| a.as_dvec3());
-        let optical = pose_local.rotation.conjugate() * DVec3::Z;
         let n = axis_u.cross(axis_v);
         let (uu, uv, vv) = (axis_u.dot(axis_u), axis_u.dot(axis_v), axis_v.dot(axis_v));
         let det = uu * vv - uv * uv;
-        let (bu, bv) = (optical.dot(axis_u), optical.dot(axis_v));
         let cell = f64::from(meta.grid_cell_size.get());
         let d = f64::from(meta.max_d_max.get());
-        let usable = det > 1e-3 && cell.is_finite() && d.is_finite() && optical.is_finite();
-        let plane = usable.then(|| [(vv * bu - uv * bv) / det, (uu * bv - uv * bu) / det]);
-        let gamma = optical.dot(n) / n.length_squared().max(f64::MIN_POSITIVE);
         let margin = 0.01 * cell + 1e-3 * d + 1e-3;
         let origin = [f64::from(meta.grid_origin_uv[0].get()), f64::from(meta.grid_origin_uv[1].get())];
+        let mut planes = heapless::Vec::new();
+        if det > 1e-3 && cell.is_finite() && d.is_finite() {
+            // The planes' normals in the camera frame, then in the local frame.
+            let mut normals: heapless::Vec<DVec3, 3> = heapless::Vec::new();
+            let _ = normals.push(DVec3::Z);
+            if let Some([x_lo, x_hi]) = camera.column_bounds() {
+                let _ = normals.push(DVec3::new(1.0, 0.0, -x_lo));
+                let _ = normals.push(DVec3::new(-1.0, 0.0, x_hi));
+            }
+            let to_local = pose_local.rotation.conjugate();
+            for normal in normals {
+                let a = (to_local * normal).normalize();
+                if !a.is_finite() {
+                    continue;
+                }
+                let (bu, bv) = (a.dot(axis_u), a.dot(axis_v));
+                let gamma = a.dot(n) / n.length_squared().max(f64::MIN_POSITIVE);
+                let coefficients = [(vv * bu - uv * bv) / det, (uu * bv - uv * bu) / det];
+                let _ = planes.push((coefficients, gamma.abs() * n.length() * d + margin));
+            }
+        }
         Self {
-            plane,
+            planes,
             centre_uv: [centre.dot(axis_u) - origin[0], centre.dot(axis_v) - origin[1]],
-            slack: gamma.abs() * n.length() * d + margin,
             cell,
             cells: [i64::from(meta.grid_nu.get()), i64::from(meta.grid_nv.get())],
         }
     }
 
-    /// Cell `(iu, iv)` is behind the camera.
+    /// Cell `(iu, iv)` is wholly outside the view.
     fn holds(&self, iu: i64, iv: i64) -> bool {
-        let Some(coefficients) = self.plane else { return false };
-        let mut largest = self.slack;
-        for ((index, &coefficient), (&centre, &count)) in
-            [iu, iv].iter().zip(&coefficients).zip(self.centre_uv.iter().zip(&self.cells))
-        {
-            // The cell's extent along this axis, unbounded outwards at the border.
-            let low = if *index == 0 { f64::NEG_INFINITY } else { *index as f64 * self.cell };
-            let high = if *index == count - 1 { f64::INFINITY } else { (*index + 1) as f64 * self.cell };
-            let edge = if coefficient > 0.0 { high } else { low };
-            if coefficient != 0.0 {
-                largest += coefficient * (edge - centre);
+        self.planes.iter().any(|(coefficients, slack)| {
+            let mut largest = *slack;
+            for ((index, &coefficient), (&centre, &count)) in
+                [iu, iv].iter().zip(coefficients).zip(self.centre_uv.iter().zip(&self.cells))
+            {
+                // The cell's extent along this axis, unbounded outwards at the border.
+                let low = if *index == 0 { f64::NEG_INFINITY } else { *index as f64 * self.cell };
+                let high = if *index == count - 1 { f64::INFINITY } else { (*index + 1) as f64 * self.cell };
+                let edge = if coefficient > 0.0 { high } else { low };
+                if coefficient != 0.0 {
+                    largest += coefficient * (edge - centre);
+                }
             }
-        }
-        largest < 0.0
+            largest < 0.0
+        })
     }
 }
