@@ -911,23 +911,56 @@ mod x86 {
         // c = |b|^2 + f sum(b) = sum b (b + f): one product per element. Each `b + f` fits
         // i16 (|f| <= 256), each product and every row's sum fit i32 (dim <= 8192).
         let factor = _mm512_set1_epi16(sum_factor as i16);
-        for (i, c) in out.iter_mut().enumerate() {
-            let row = &rows[i * dim..(i + 1) * dim];
-            let mut acc = _mm512_setzero_si512();
-            let mut at = 0;
-            while at < dim {
-                let n = (dim - at).min(32);
-                let mask: __mmask32 = if n == 32 { u32::MAX } else { (1u32 << n) - 1 };
-                // SAFETY: only the `n` unmasked bytes `at..at + n <= dim` of the row are read;
-                // masked-off bytes do not fault.
-                let bytes = unsafe { _mm256_maskz_loadu_epi8(mask, row[at..].as_ptr().cast()) };
-                let wide = if signed { _mm512_cvtepi8_epi16(bytes) } else { _mm512_cvtepu8_epi16(bytes) };
-                // Masked-off elements are zero in `wide`: their products are zero.
-                acc = _mm512_dpwssd_epi32(acc, wide, _mm512_add_epi16(wide, factor));
-                at += 32;
+        // Sixteen rows at a time, their lanes summed together (`sum_lanes_of_16`): a
+        // reduction per row cost more than a 128-dimension row's products. A last group
+        // of fewer rows sums zeros in the others' place and stores only its own.
+        for (group_index, group) in out.chunks_mut(16).enumerate() {
+            let first = group_index * 16;
+            let mut partial = [_mm512_setzero_si512(); 16];
+            for (r, acc) in partial.iter_mut().take(group.len()).enumerate() {
+                let row = &rows[(first + r) * dim..(first + r + 1) * dim];
+                let mut at = 0;
+                while at < dim {
+                    let n = (dim - at).min(32);
+                    let mask: __mmask32 = if n == 32 { u32::MAX } else { (1u32 << n) - 1 };
+                    // SAFETY: only the `n` unmasked bytes `at..at + n <= dim` of the row are
+                    // read; masked-off bytes do not fault.
+                    let bytes = unsafe { _mm256_maskz_loadu_epi8(mask, row[at..].as_ptr().cast()) };
+                    let wide = if signed { _mm512_cvtepi8_epi16(bytes) } else { _mm512_cvtepu8_epi16(bytes) };
+                    // Masked-off elements are zero in `wide`: their products are zero.
+                    *acc = _mm512_dpwssd_epi32(*acc, wide, _mm512_add_epi16(wide, factor));
+                    at += 32;
+                }
             }
-            *c = _mm512_reduce_add_epi32(acc);
+            let sums = sum_lanes_of_16(partial);
+            let lanes: __mmask16 = if group.len() == 16 { u16::MAX } else { (1u16 << group.len()) - 1 };
+            // SAFETY: only the `group.len()` unmasked lanes are written, all within `group`;
+            // masked-off lanes do not fault.
+            unsafe { _mm512_mask_storeu_epi32(group.as_mut_ptr().cast(), lanes, sums) };
         }
+    }
+
+    /// Lane `r` of the result is the sum of the 16 lanes of `v[r]` (exact, wrapping i32),
+    /// in 45 instructions for the 16 vectors where 16 separate reductions take about 150:
+    /// pairs of vectors are interleaved and added, halving the lanes each holds per vector
+    /// at every level.
+    #[target_feature(enable = "avx512f")]
+    fn sum_lanes_of_16(v: [__m512i; 16]) -> __m512i {
+        // Per 128-bit block, rows a, b: [a0 + a2, b0 + b2, a1 + a3, b1 + b3].
+        let pairs: [__m512i; 8] = core::array::from_fn(|k| {
+            let (a, b) = (v[2 * k], v[2 * k + 1]);
+            _mm512_add_epi32(_mm512_unpacklo_epi32(a, b), _mm512_unpackhi_epi32(a, b))
+        });
+        // Per 128-bit block, the block's sums of rows 4k .. 4k + 3.
+        let quads: [__m512i; 4] = core::array::from_fn(|k| {
+            let (a, b) = (pairs[2 * k], pairs[2 * k + 1]);
+            _mm512_add_epi32(_mm512_unpacklo_epi64(a, b), _mm512_unpackhi_epi64(a, b))
+        });
+        // Blocks (a0 + a1, a2 + a3, b0 + b1, b2 + b3) of two vectors a, b.
+        let fold = |a: __m512i, b: __m512i| {
+            _mm512_add_epi32(_mm512_shuffle_i32x4::<0b10_00_10_00>(a, b), _mm512_shuffle_i32x4::<0b11_01_11_01>(a, b))
+        };
+        fold(fold(quads[0], quads[1]), fold(quads[2], quads[3]))
     }
 
     /// # Safety
@@ -1494,16 +1527,19 @@ mod tests {
     #[test]
     fn row_corrections_equal_scalar_on_every_kernel() {
         let mut rng = crate::rng::SplitMix64::new(3);
-        for dim in [1usize, 4, 15, 16, 17, 31, 32, 33, 64, 127, 128, 130] {
-            let rows: Vec<u8> = (0..9 * dim).map(|_| rng.below(256) as u8).collect();
+        // Row counts below, at and beyond the AVX-512 kernel's groups of 16 rows.
+        for (dim, count) in
+            [1usize, 4, 15, 16, 17, 31, 32, 33, 64, 127, 128, 130].into_iter().zip([9, 16, 37].into_iter().cycle())
+        {
+            let rows: Vec<u8> = (0..count * dim).map(|_| rng.below(256) as u8).collect();
             for signed in [false, true] {
                 for factor in [-256, 0, 256] {
                     let expected: Vec<i32> =
                         rows.chunks_exact(dim).map(|r| scalar_correction(r, signed, factor)).collect();
                     for kernel in Kernel::available() {
-                        let mut got = vec![0; 9];
+                        let mut got = vec![0; count];
                         row_corrections(kernel, &rows, dim, signed, factor, &mut got);
-                        assert_eq!(got, expected, "{kernel:?} dim {dim} signed {signed}");
+                        assert_eq!(got, expected, "{kernel:?} dim {dim}, {count} rows, signed {signed}");
                     }
                 }
             }
