@@ -112,6 +112,20 @@ fn random_direction(rng: &mut SplitMix64) -> DVec3 {
     }
 }
 
+/// The database camera `pose` itself, turned about its vertical axis by quarter turns, and
+/// `random` random orientations (looking up, down, backwards), all at its centre.
+fn turned_poses(pose: &Pose, random: usize, rng: &mut SplitMix64) -> Vec<Pose> {
+    let mut rotations = vec![pose.rotation];
+    for quarter in 1..4 {
+        rotations.push(DQuat::from_rotation_y(f64::from(quarter) * FRAC_PI_2) * pose.rotation);
+    }
+    for _ in 0..random {
+        rotations.push(DQuat::from_axis_angle(random_direction(rng), rng.next_f64() * PI));
+    }
+    let centre = pose.center();
+    rotations.into_iter().map(|rotation| Pose::new(rotation, -(rotation * centre))).collect()
+}
+
 /// Runs `test` on the tiny world's map, with the camera and labels of its first query
 /// that has labels, at the map's largest `d_max` as the radius.
 fn on_the_tiny_world(test: impl FnOnce(&Scene<'_>, &Map<MappedFile>)) {
@@ -158,15 +172,7 @@ fn the_culled_walk_visits_what_the_plain_walk_visits_for_every_camera() {
             let scene = Scene { camera: &camera, ..*scene };
             let mut visited = 0;
             for image in map.images().iter().step_by(5) {
-                let pose = image.pose().expect("database pose");
-                let centre = pose.center();
-                let mut rotations = vec![pose.rotation];
-                for quarter in 1..4 {
-                    rotations.push(DQuat::from_rotation_y(f64::from(quarter) * FRAC_PI_2) * pose.rotation);
-                }
-                rotations.push(DQuat::from_axis_angle(random_direction(&mut rng), rng.next_f64() * PI));
-                for rotation in rotations {
-                    let turned = Pose::new(rotation, -(rotation * centre));
+                for turned in turned_poses(&image.pose().expect("database pose"), 1, &mut rng) {
                     for budget in [usize::MAX, 1_000] {
                         let culled = culled_walk(&scene, &turned, budget);
                         assert_eq!(culled, plain_walk(&scene, &turned, budget), "{camera:?}, {turned:?}, {budget}");
@@ -185,19 +191,7 @@ fn the_culled_walk_visits_what_the_plain_walk_visits_in_every_direction() {
         let mut rng = SplitMix64::for_stream(7, 0);
         let (mut poses, mut visited, mut cut) = (0, 0, 0);
         for image in map.images().iter().step_by(3) {
-            let pose = image.pose().expect("database pose");
-            let centre = pose.center();
-            // The database camera itself, turned about its vertical axis, and random
-            // orientations (looking up, down, backwards) at the same centre.
-            let mut rotations = vec![pose.rotation];
-            for quarter in 1..4 {
-                rotations.push(DQuat::from_rotation_y(f64::from(quarter) * FRAC_PI_2) * pose.rotation);
-            }
-            for _ in 0..4 {
-                rotations.push(DQuat::from_axis_angle(random_direction(&mut rng), rng.next_f64() * PI));
-            }
-            for rotation in rotations {
-                let turned = Pose::new(rotation, -(rotation * centre));
+            for turned in turned_poses(&image.pose().expect("database pose"), 4, &mut rng) {
                 for budget in [usize::MAX, 30_000, 1_000, 97] {
                     let culled = culled_walk(scene, &turned, budget);
                     assert_eq!(culled, plain_walk(scene, &turned, budget), "pose {turned:?}, budget {budget}");

@@ -912,8 +912,9 @@ mod x86 {
         // i16 (|f| <= 256), each product and every row's sum fit i32 (dim <= 8192).
         let factor = _mm512_set1_epi16(sum_factor as i16);
         // Sixteen rows at a time, their lanes summed together (`sum_lanes_of_16`): a
-        // reduction per row cost more than a 128-dimension row's products. A last group
-        // of fewer rows sums zeros in the others' place and stores only its own.
+        // horizontal reduction per row took about half the instructions of a 128-dimension
+        // row's products. A last group of fewer rows sums zeros in the others' place and
+        // stores only its own.
         for (group_index, group) in out.chunks_mut(16).enumerate() {
             let first = group_index * 16;
             let mut partial = [_mm512_setzero_si512(); 16];
