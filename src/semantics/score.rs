@@ -282,17 +282,19 @@ impl OutOfView {
 
     /// Cell `(iu, iv)` is wholly outside the view.
     fn holds(&self, iu: i64, iv: i64) -> bool {
+        // The cell's extent along each axis, relative to the camera centre, unbounded
+        // outwards at the border: the same for every plane.
+        let extent = |index: i64, count: i64, centre: f64| {
+            let low = if index == 0 { f64::NEG_INFINITY } else { index as f64 * self.cell };
+            let high = if index == count - 1 { f64::INFINITY } else { (index + 1) as f64 * self.cell };
+            [low - centre, high - centre]
+        };
+        let extents = [extent(iu, self.cells[0], self.centre_uv[0]), extent(iv, self.cells[1], self.centre_uv[1])];
         self.planes.iter().any(|(coefficients, slack)| {
             let mut largest = *slack;
-            for ((index, &coefficient), (&centre, &count)) in
-                [iu, iv].iter().zip(coefficients).zip(self.centre_uv.iter().zip(&self.cells))
-            {
-                // The cell's extent along this axis, unbounded outwards at the border.
-                let low = if *index == 0 { f64::NEG_INFINITY } else { *index as f64 * self.cell };
-                let high = if *index == count - 1 { f64::INFINITY } else { (*index + 1) as f64 * self.cell };
-                let edge = if coefficient > 0.0 { high } else { low };
+            for (&coefficient, [low, high]) in coefficients.iter().zip(extents) {
                 if coefficient != 0.0 {
-                    largest += coefficient * (edge - centre);
+                    largest += coefficient * if coefficient > 0.0 { high } else { low };
                 }
             }
             largest < 0.0
