@@ -292,3 +292,33 @@ fn pooling_all_matches_brings_non_inliers_to_the_final_ransac() {
     }
     assert!(pooled_all > pooled_inliers, "matches outside the temporary inliers must reach the pool");
 }
+
+/// `RansacOptions::adaptive_min_inliers` on the candidates' RANSACs
+/// (`localize --candidate-min-inliers`) only cuts the search for poses below the floor: a
+/// candidate whose temporary pose is reliable (`min_inliers` or more) drew the same
+/// samples, so its pose is the same bit for bit.
+#[test]
+fn a_floor_on_the_temporary_poses_keeps_the_reliable_ones() {
+    let tiny = common::tiny();
+    let map = tiny.map();
+    let plain = config(1, Mode::Semantic);
+    let mut floored = plain.clone();
+    floored.candidate_ransac.adaptive_min_inliers = 8;
+    let mut plain = Localizer::new(&map, plain).unwrap();
+    let mut floored = Localizer::new(&map, floored).unwrap();
+    let mut reliable = 0;
+    for q in &tiny.queries {
+        let a = plain.localize(&common::query(q)).unwrap();
+        let b = floored.localize(&common::query(q)).unwrap();
+        for (x, y) in a.candidates.iter().zip(&b.candidates) {
+            assert_eq!((x.image, x.matches), (y.image, y.matches), "{}: matching is untouched", q.name);
+            if y.inliers >= plain.config().min_inliers {
+                reliable += 1;
+                let bits =
+                    |c: &semloc::pipeline::CandidateResult| c.temporary_pose.map(|p| p.to_wxyz_t().map(f64::to_bits));
+                assert_eq!((bits(x), x.inliers), (bits(y), y.inliers), "{}: candidate {}", q.name, x.image);
+            }
+        }
+    }
+    assert!(reliable > 100, "the tiny world has reliable temporary poses: {reliable}");
+}

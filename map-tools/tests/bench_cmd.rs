@@ -95,6 +95,7 @@ fn bench_reports_every_key_and_gates_on_p99() {
         .filter(|l| !l.trim().is_empty())
         .count();
     assert_eq!(report["queries"], queries as u64);
+    assert_eq!(report["candidate_min_inliers"], 0, "the plain adaptive stop by default");
 
     // Without --night-k there is no night report; with it, the night queries (the tiny
     // world's second condition is `night`) are reported apart, at their k.
@@ -112,11 +113,14 @@ fn bench_reports_every_key_and_gates_on_p99() {
         "1",
         "--night-k",
         "40",
+        "--candidate-min-inliers",
+        "8",
         "--out",
         path(&night_path),
     ]);
     assert!(night_run.status.success(), "bench --night-k failed: {}", String::from_utf8_lossy(&night_run.stderr));
     let night: Value = serde_json::from_str(&std::fs::read_to_string(&night_path).unwrap()).unwrap();
+    assert_eq!(night["candidate_min_inliers"], 8);
     let n = &night["threads"]["1"]["night"];
     assert_eq!(n["k"], 40);
     let conditions = std::fs::read_to_string(dataset.join("conditions.txt")).unwrap();

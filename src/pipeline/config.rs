@@ -168,7 +168,12 @@ pub struct LocalizerConfig {
     pub ratio: f32,
     /// Final-pose mode.
     pub mode: Mode,
-    /// RANSAC of each candidate's temporary pose (uniform weights).
+    /// RANSAC of each candidate's temporary pose (uniform weights). Default: at most 500
+    /// iterations, confidence 0.999. Its `adaptive_min_inliers` (0 by default) trades
+    /// weak temporary poses for time where most candidates are wrong places: with 8, a
+    /// wrong candidate's RANSAC stops once an 8-inlier pose would have been drawn instead
+    /// of running to its cap (`localize --candidate-min-inliers`; docs/PERFORMANCE.md has
+    /// what it gains and loses).
     pub candidate_ransac: RansacOptions,
     /// The final weighted RANSAC on the pooled matches. Its local optimizations refine on
     /// at most 1,000 inliers by default (`RansacOptions::lo_max_inliers`): day pools of

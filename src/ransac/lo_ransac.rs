@@ -101,6 +101,14 @@ pub struct RansacOptions {
     /// pools (as LO+-RANSAC limits the inliers of its least squares: Lebeda, Matas and
     /// Chum, BMVC 2012). Default: `u32::MAX` (every inlier).
     pub lo_max_inliers: u32,
+    /// The smallest model the adaptive stop looks for, in inliers (uniform sampling only).
+    /// While the best model has fewer, the stop is computed as if it had this many: the
+    /// loop ends once a model of this size would have been drawn with `confidence`,
+    /// rather than running to `max_iterations` in search of the few-inlier models below
+    /// it. A RANSAC on a wrong match set, whose best model is a handful of accidental
+    /// inliers, then stops early; one whose best model is at least this large stops as
+    /// before. Default: 0 (the plain adaptive rule).
+    pub adaptive_min_inliers: u32,
     /// Score models by the *weighted* MSAC cost `sum_i n p_i min(r_i^2, threshold^2)`,
     /// `p_i` the sampling probability of correspondence `i` (so uniform weights give the
     /// plain MSAC cost): the sampling weights then decide not only which models are drawn
@@ -129,6 +137,7 @@ impl Default for RansacOptions {
             lo_rounds: 2,
             final_iterations: 20,
             lo_max_inliers: u32::MAX,
+            adaptive_min_inliers: 0,
             weighted_scoring: false,
         }
     }
@@ -169,6 +178,8 @@ setters! {
     final_iterations: u32,
     /// Sets [`RansacOptions::lo_max_inliers`].
     lo_max_inliers: u32,
+    /// Sets [`RansacOptions::adaptive_min_inliers`].
+    adaptive_min_inliers: u32,
     /// Sets [`RansacOptions::weighted_scoring`].
     weighted_scoring: bool,
 }
@@ -555,6 +566,8 @@ struct Search<M> {
     best: Option<(M, Score)>,
     sprt: Sprt,
     epsilon_floor: f64,
+    /// The inlier ratio the adaptive stop assumes at least (`adaptive_min_inliers / n`).
+    sought_ratio: f64,
     required: u32,
     sample_size: u32,
 }
@@ -572,11 +585,25 @@ impl<M: Clone> Search<M> {
         } else {
             0.0
         };
+        // A count floor has no meaning as a share of sampling weight, so weighted sampling
+        // keeps the plain rule. Uniform sampling draws among the positive points, as the
+        // inlier mass counts them.
+        let sought_ratio = if sampler.is_uniform() && sampler.num_positive() > 0 {
+            (f64::from(opts.adaptive_min_inliers) / sampler.num_positive() as f64).min(1.0)
+        } else {
+            0.0
+        };
+        let required = if sought_ratio > 0.0 {
+            required_iterations(sought_ratio, opts.confidence, sample_size as u32).min(opts.max_iterations)
+        } else {
+            opts.max_iterations
+        };
         Self {
             best: None,
             sprt: Sprt { epsilon: epsilon_floor, delta: Sprt::INITIAL_DELTA, tested: 0.0, consistent: 0.0 },
             epsilon_floor,
-            required: opts.max_iterations,
+            sought_ratio,
+            required,
             sample_size: sample_size as u32,
         }
     }
@@ -627,8 +654,9 @@ impl<M: Clone> Search<M> {
                 }
                 let n = scoring.order.len() as f64;
                 self.sprt.epsilon = (candidate.1.num_inliers as f64 / n).max(self.epsilon_floor);
-                self.required = required_iterations(candidate.1.inlier_mass, opts.confidence, self.sample_size)
-                    .min(opts.max_iterations);
+                let assumed = candidate.1.inlier_mass.max(self.sought_ratio);
+                self.required =
+                    required_iterations(assumed, opts.confidence, self.sample_size).min(opts.max_iterations);
                 self.best = Some(candidate);
             }
         }
@@ -787,6 +815,36 @@ mod tests {
         assert_eq!(stats.required_iterations, required_iterations(0.3, 0.999, 1));
         assert_eq!(stats.iterations, stats.required_iterations.max(1));
         assert!(stats.lo_runs >= 1 && est.refinements >= 2);
+    }
+
+    #[test]
+    fn a_floor_on_the_sought_model_stops_junk_early_and_leaves_good_models_alone() {
+        // 10 of 500 points agree: the plain rule keeps sampling for a 2 % model.
+        let opts = RansacOptions::default().confidence(0.999).min_iterations(1);
+        let (_, plain) = run_mock(&mut location_problem(500, 0.02), &opts).unwrap();
+        assert_eq!(plain.iterations, required_iterations(0.02, 0.999, 1));
+        // Looking only for models of at least 100 inliers (20 %), it stops once such a
+        // model would have been drawn, and still returns its best.
+        let floored = opts.adaptive_min_inliers(100);
+        let (model, junk) = run_mock(&mut location_problem(500, 0.02), &floored).unwrap();
+        assert_eq!(junk.iterations, required_iterations(0.2, 0.999, 1));
+        assert_eq!(junk.stopped_by, StopReason::Converged);
+        assert!(junk.iterations < plain.iterations / 5 && junk.num_inliers >= 1, "{junk:?}");
+        assert!(model.is_finite());
+        // A model above the floor is found and stopped on exactly as without it.
+        let (plain_model, plain_stats) = run_mock(&mut location_problem(500, 0.3), &opts).unwrap();
+        let (model, stats) = run_mock(&mut location_problem(500, 0.3), &floored).unwrap();
+        assert_eq!((model, stats), (plain_model, plain_stats));
+        // Weighted sampling keeps the plain rule (a count is no share of weight).
+        let weights: Vec<f64> = (0..500).map(|i| 1.0 + (i % 2) as f64).collect();
+        let weighted = |opts: &RansacOptions| {
+            let mut sampler = AliasSampler::with_capacity(500);
+            sampler.rebuild(500, Some(&weights), |_| true).unwrap();
+            assert!(!sampler.is_uniform());
+            let mut ws = ConsensusWorkspace::with_capacity(500);
+            run(&mut location_problem(500, 0.02), &sampler, &mut ws, 0.05 * 0.05, opts).unwrap()
+        };
+        assert_eq!(weighted(&floored), weighted(&opts));
     }
 
     #[test]

@@ -77,6 +77,11 @@ pub struct Args {
     /// feature bound of the benchmark (the localizer's own capacity is 8192).
     #[arg(long, default_value_t = 2048)]
     pub worst_features: usize,
+    /// The smallest temporary pose each candidate's RANSAC looks for
+    /// (`localize --candidate-min-inliers`). Default: the localizer's (0, the plain
+    /// adaptive rule).
+    #[arg(long, value_name = "N")]
+    pub candidate_min_inliers: Option<u32>,
 }
 
 /// Runs the subcommand.
@@ -122,6 +127,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let first = &queries[0];
     let label_size = first.labels.as_ref().map_or((1, 1), |l| (l.width, l.height));
 
+    let candidate_min_inliers =
+        args.candidate_min_inliers.unwrap_or(LocalizerConfig::default().candidate_ransac.adaptive_min_inliers);
     let mut per_thread = Vec::new();
     // Per thread count, the pass the rates are read from (the middle one), for the limits.
     let mut middle_passes = Vec::new();
@@ -132,6 +139,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         let mut config = LocalizerConfig::default();
         config.threads = t;
         config.k = args.k;
+        config.candidate_ransac.adaptive_min_inliers = candidate_min_inliers;
         let mut localizer = Localizer::new(&map, config).context("building the localizer")?;
         kernel = Some(localizer.kernel());
         let k = localizer.config().k;
@@ -264,6 +272,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         "max_query_features": max_features,
         "k": args.k,
         "night_k": args.night_k,
+        "candidate_min_inliers": candidate_min_inliers,
         "repeats": args.repeats,
         "warmup": args.warmup.min(queries.len()),
         "machine": machine,

@@ -58,6 +58,11 @@ pub struct Args {
     /// --second-mode-retry`); the paper's never do. Default false.
     #[arg(long, value_name = "BOOL")]
     pub second_mode_retry: Option<bool>,
+    /// The smallest temporary pose semloc's candidate RANSACs look for (`localize
+    /// --candidate-min-inliers`); the paper's keep the plain adaptive rule. Default: the
+    /// localizer's.
+    #[arg(long, value_name = "N")]
+    pub candidate_min_inliers: Option<u32>,
     /// The worlds' local descriptor statistics (`synth --descriptor-model`).
     #[arg(long, value_enum, default_value = "isotropic")]
     pub descriptor_model: DescriptorModel,
@@ -82,6 +87,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             }
             for m in methods.iter_mut().filter(|m| m.method.method == MethodArg::Semloc) {
                 m.method.second_mode_retry = args.second_mode_retry;
+                m.method.candidate_min_inliers = args.candidate_min_inliers;
             }
             methods
         },
@@ -109,6 +115,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             + &args.prior_min_confidence.map_or(String::new(), |c| format!(" --prior-min-confidence {c}"))
             + if args.priors { " --priors" } else { "" }
             + &args.second_mode_retry.map_or(String::new(), |b| format!(" --second-mode-retry {b}"))
+            + &args.candidate_min_inliers.map_or(String::new(), |n| format!(" --candidate-min-inliers {n}"))
             + &match args.descriptor_model {
                 DescriptorModel::Isotropic => String::new(),
                 other => format!(" --descriptor-model {}", other.name()),

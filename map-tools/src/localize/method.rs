@@ -89,6 +89,13 @@ pub struct MethodArgs {
     /// poses, but more wrong ones at night: docs/accuracy.md).
     #[arg(long, value_name = "BOOL")]
     pub second_mode_retry: Option<bool>,
+    /// The smallest temporary pose each candidate's RANSAC looks for, in inliers: with a
+    /// smaller best model it stops once a pose this large would have been drawn
+    /// (`RansacOptions::adaptive_min_inliers`). Default 0, the plain adaptive rule (the
+    /// paper's preset always): 8 makes the temporary poses cheaper where most candidates
+    /// are wrong places, at a few weak poses (docs/PERFORMANCE.md).
+    #[arg(long, value_name = "N")]
+    pub candidate_min_inliers: Option<u32>,
 }
 
 impl MethodArgs {
@@ -105,6 +112,7 @@ impl MethodArgs {
             min_inliers: None,
             min_candidate_matches: None,
             second_mode_retry: None,
+            candidate_min_inliers: None,
         }
     }
 
@@ -134,6 +142,11 @@ impl MethodArgs {
         config.min_inliers = self.min_inliers.unwrap_or(defaults.min_inliers);
         config.min_candidate_matches = self.min_candidate_matches.unwrap_or(defaults.min_candidate_matches);
         config.second_mode_retry = self.second_mode_retry.unwrap_or(defaults.second_mode_retry);
+        let candidate_min_inliers = match self.method {
+            MethodArg::Semloc => defaults.candidate_ransac.adaptive_min_inliers,
+            MethodArg::Paper => 0,
+        };
+        config.candidate_ransac.adaptive_min_inliers = self.candidate_min_inliers.unwrap_or(candidate_min_inliers);
     }
 
     /// A short name for tables: `semloc`, `paper`, or the preset with its overrides.
@@ -156,6 +169,7 @@ impl MethodArgs {
         add("min-inliers", self.min_inliers.map(|n| n.to_string()));
         add("min-candidate-matches", self.min_candidate_matches.map(|n| n.to_string()));
         add("second-mode-retry", self.second_mode_retry.map(|b| b.to_string()));
+        add("candidate-min-inliers", self.candidate_min_inliers.map(|n| n.to_string()));
         label
     }
 }
@@ -176,6 +190,13 @@ mod tests {
         let mut config = LocalizerConfig::default();
         MethodArgs { second_mode_retry: Some(true), ..MethodArgs::preset(MethodArg::Semloc) }.apply(&mut config);
         assert!(config.second_mode_retry);
+        let mut config = LocalizerConfig::default();
+        MethodArgs { candidate_min_inliers: Some(8), ..MethodArgs::preset(MethodArg::Semloc) }.apply(&mut config);
+        assert_eq!(config.candidate_ransac.adaptive_min_inliers, 8);
+        let mut config = LocalizerConfig::default();
+        config.candidate_ransac.adaptive_min_inliers = 8;
+        MethodArgs::preset(MethodArg::Paper).apply(&mut config);
+        assert_eq!(config.candidate_ransac.adaptive_min_inliers, 0, "the paper's RANSAC keeps the plain rule");
 
         let semloc = MethodArgs::preset(MethodArg::Semloc);
         let mut config = LocalizerConfig::default();
