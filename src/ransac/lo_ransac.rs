@@ -593,19 +593,24 @@ impl<M: Clone> Search<M> {
         } else {
             0.0
         };
-        let required = if sought_ratio > 0.0 {
-            required_iterations(sought_ratio, opts.confidence, sample_size as u32).min(opts.max_iterations)
-        } else {
-            opts.max_iterations
-        };
-        Self {
+        let mut search = Self {
             best: None,
             sprt: Sprt { epsilon: epsilon_floor, delta: Sprt::INITIAL_DELTA, tested: 0.0, consistent: 0.0 },
             epsilon_floor,
             sought_ratio,
-            required,
+            required: opts.max_iterations,
             sample_size: sample_size as u32,
-        }
+        };
+        // Before any model, the search looks for one of at least the floor's inliers.
+        search.required = search.required_for(0.0, opts);
+        search
+    }
+
+    /// The iterations the adaptive rule asks for when the best model's inlier mass (the
+    /// share of sampling weight on its inliers) is `inlier_mass`, at most the cap.
+    fn required_for(&self, inlier_mass: f64, opts: &RansacOptions) -> u32 {
+        required_iterations(inlier_mass.max(self.sought_ratio), opts.confidence, self.sample_size)
+            .min(opts.max_iterations)
     }
 
     /// Why sampling stops before iteration `iterations + 1`, if it does.
@@ -654,9 +659,7 @@ impl<M: Clone> Search<M> {
                 }
                 let n = scoring.order.len() as f64;
                 self.sprt.epsilon = (candidate.1.num_inliers as f64 / n).max(self.epsilon_floor);
-                let assumed = candidate.1.inlier_mass.max(self.sought_ratio);
-                self.required =
-                    required_iterations(assumed, opts.confidence, self.sample_size).min(opts.max_iterations);
+                self.required = self.required_for(candidate.1.inlier_mass, opts);
                 self.best = Some(candidate);
             }
         }

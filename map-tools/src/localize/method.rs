@@ -91,8 +91,8 @@ pub struct MethodArgs {
     pub second_mode_retry: Option<bool>,
     /// The smallest temporary pose each candidate's RANSAC looks for, in inliers: with a
     /// smaller best model it stops once a pose this large would have been drawn
-    /// (`RansacOptions::adaptive_min_inliers`). Default 0, the plain adaptive rule (the
-    /// paper's preset always): 8 makes the temporary poses cheaper where most candidates
+    /// (`RansacOptions::adaptive_min_inliers`). Default 0, the plain adaptive rule, which
+    /// the paper's preset always uses: 8 makes the temporary poses cheaper where most candidates
     /// are wrong places, at a few weak poses (docs/PERFORMANCE.md).
     #[arg(long, value_name = "N")]
     pub candidate_min_inliers: Option<u32>,
