@@ -65,6 +65,16 @@
 // Retrieval only: the pose of the best retrieved database image.
 #define SEMLOC_MODE_RETRIEVAL 2
 
+// `second_mode_retry`: a rejected pose stays rejected.
+#define SEMLOC_SECOND_LOOK_NEVER 0
+
+// `second_mode_retry`: semantic and plain mode take the second look.
+#define SEMLOC_SECOND_LOOK_ALWAYS 1
+
+// `second_mode_retry`: semantic mode takes the second look, plain mode does not (the
+// default: docs/accuracy.md).
+#define SEMLOC_SECOND_LOOK_SEMANTIC_MODE 2
+
 // The default `min_confidence`, for queries whose lighting is not known: it meets the
 // day and the night target (docs/accuracy.md).
 #define SEMLOC_DEFAULT_MIN_CONFIDENCE 0.96
@@ -287,10 +297,11 @@ typedef struct semloc_config {
     // 1: when the gated run finds no pose agreeing with the prior, run again with global
     // retrieval (the prior may be an outlier). Default 1.
     uint8_t prior_fallback;
-    // 1: when a pose is rejected, refine its second mode (the strongest distinct
-    // hypothesis) on the pooled matches, judge it the same way and report it if it is
-    // accepted (`from_second_mode` in the result). Default 0: on the held-out worlds it
-    // raised the share of wrong night poses above 1 % (docs/accuracy.md).
+    // Which modes take a second look at a rejected pose whose confidence is below 0.5:
+    // its second mode (the strongest distinct hypothesis) is refined on the pooled
+    // matches, judged the same way and reported if it is accepted (`from_second_mode` in
+    // the result). One of `SEMLOC_SECOND_LOOK_*`; default
+    // `SEMLOC_SECOND_LOOK_SEMANTIC_MODE` (docs/accuracy.md).
     uint8_t second_mode_retry;
 } semloc_config;
 

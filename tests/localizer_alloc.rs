@@ -11,7 +11,7 @@ mod harness;
 use glam::DVec3;
 use map_tools::localize::LoadedQuery;
 use semloc::geometry::Pose;
-use semloc::pipeline::{Localizer, LocalizerConfig, Mode, Prior, Query};
+use semloc::pipeline::{Localizer, LocalizerConfig, Mode, Prior, Query, SecondModeRetry};
 use semloc::tracker::{Frame, Tracker, TrackerOptions};
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 use std::alloc::System;
@@ -42,9 +42,9 @@ fn localize_does_not_allocate() {
             config.mode = mode;
             // With two threads, split the retrieval scan over both workers even on tiny.
             config.parallel_retrieval_min_images = 0;
-            // The opt-in second look at a rejected pose allocates nothing either (it takes
-            // plain mode's night poses on tiny back to the right copy).
-            config.second_mode_retry = threads == 2;
+            // The second look at a rejected pose allocates nothing either, in plain mode too
+            // (where it takes night poses on tiny back to the right copy).
+            config.second_mode_retry = if threads == 2 { SecondModeRetry::Always } else { SecondModeRetry::Never };
             localizers.push(("tiny", threads, mode, Localizer::new(&map, config).unwrap()));
         }
     }

@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use runtime::pipeline::{LocalizerConfig, Mode};
+use runtime::pipeline::{LocalizerConfig, Mode, SecondModeRetry};
 
 use super::boundary;
 use super::error::{Error, Invalid, semloc_status};
@@ -15,6 +15,14 @@ pub const SEMLOC_MODE_SEMANTIC: u32 = 0;
 pub const SEMLOC_MODE_PLAIN: u32 = 1;
 /// Retrieval only: the pose of the best retrieved database image.
 pub const SEMLOC_MODE_RETRIEVAL: u32 = 2;
+
+/// `second_mode_retry`: a rejected pose stays rejected.
+pub const SEMLOC_SECOND_LOOK_NEVER: u8 = 0;
+/// `second_mode_retry`: semantic and plain mode take the second look.
+pub const SEMLOC_SECOND_LOOK_ALWAYS: u8 = 1;
+/// `second_mode_retry`: semantic mode takes the second look, plain mode does not (the
+/// default: docs/accuracy.md).
+pub const SEMLOC_SECOND_LOOK_SEMANTIC_MODE: u8 = 2;
 
 /// The default `min_confidence`, for queries whose lighting is not known: it meets the
 /// day and the night target (docs/accuracy.md).
@@ -88,10 +96,11 @@ pub struct semloc_config {
     /// 1: when the gated run finds no pose agreeing with the prior, run again with global
     /// retrieval (the prior may be an outlier). Default 1.
     pub prior_fallback: u8,
-    /// 1: when a pose is rejected, refine its second mode (the strongest distinct
-    /// hypothesis) on the pooled matches, judge it the same way and report it if it is
-    /// accepted (`from_second_mode` in the result). Default 0: on the held-out worlds it
-    /// raised the share of wrong night poses above 1 % (docs/accuracy.md).
+    /// Which modes take a second look at a rejected pose whose confidence is below 0.5:
+    /// its second mode (the strongest distinct hypothesis) is refined on the pooled
+    /// matches, judged the same way and reported if it is accepted (`from_second_mode` in
+    /// the result). One of `SEMLOC_SECOND_LOOK_*`; default
+    /// `SEMLOC_SECOND_LOOK_SEMANTIC_MODE` (docs/accuracy.md).
     pub second_mode_retry: u8,
 }
 
@@ -120,7 +129,11 @@ impl Default for semloc_config {
             prior_override_confidence: d.prior.override_confidence,
             prior_min_confidence: d.prior.min_confidence,
             prior_fallback: u8::from(d.prior.fallback),
-            second_mode_retry: u8::from(d.second_mode_retry),
+            second_mode_retry: match d.second_mode_retry {
+                SecondModeRetry::Never => SEMLOC_SECOND_LOOK_NEVER,
+                SecondModeRetry::Always => SEMLOC_SECOND_LOOK_ALWAYS,
+                SecondModeRetry::SemanticMode => SEMLOC_SECOND_LOOK_SEMANTIC_MODE,
+            },
         }
     }
 }
@@ -168,9 +181,12 @@ impl semloc_config {
         if self.prior_fallback > 1 {
             return Err(Invalid::Flag("config->prior_fallback").into());
         }
-        if self.second_mode_retry > 1 {
-            return Err(Invalid::Flag("config->second_mode_retry").into());
-        }
+        let second_mode_retry = match self.second_mode_retry {
+            SEMLOC_SECOND_LOOK_NEVER => SecondModeRetry::Never,
+            SEMLOC_SECOND_LOOK_ALWAYS => SecondModeRetry::Always,
+            SEMLOC_SECOND_LOOK_SEMANTIC_MODE => SecondModeRetry::SemanticMode,
+            _ => return bad("second_mode_retry must be one of SEMLOC_SECOND_LOOK_* (0, 1 or 2)"),
+        };
         let mut c = LocalizerConfig::default();
         c.threads = self.threads as usize;
         c.k = self.k as usize;
@@ -191,7 +207,7 @@ impl semloc_config {
         c.prior.override_confidence = self.prior_override_confidence;
         c.prior.min_confidence = self.prior_min_confidence;
         c.prior.fallback = self.prior_fallback == 1;
-        c.second_mode_retry = self.second_mode_retry == 1;
+        c.second_mode_retry = second_mode_retry;
         Ok((c, self.max_label_pixels as usize))
     }
 }

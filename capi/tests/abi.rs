@@ -8,7 +8,7 @@ use std::ffi::{CStr, CString};
 
 use common::capi as c;
 use common::capi::boundary::testing::panic_next_call;
-use common::capi::config::{SEMLOC_DAY_MIN_CONFIDENCE, SEMLOC_MODE_PLAIN, semloc_config};
+use common::capi::config::{SEMLOC_DAY_MIN_CONFIDENCE, SEMLOC_MODE_PLAIN, SEMLOC_SECOND_LOOK_ALWAYS, semloc_config};
 use common::capi::error::semloc_status::{self, *};
 use common::capi::map::{SEMLOC_DESCRIPTOR_U8, SEMLOC_MAP_VERIFY, semloc_map_info};
 use common::capi::pose_text::SEMLOC_POSE_TEXT_MAX;
@@ -71,7 +71,7 @@ fn results_through_the_abi_equal_the_runtimes() {
     let default = default_config();
     let mut second_look = default_config();
     second_look.mode = SEMLOC_MODE_PLAIN;
-    second_look.second_mode_retry = 1;
+    second_look.second_mode_retry = SEMLOC_SECOND_LOOK_ALWAYS;
     second_look.min_confidence = SEMLOC_DAY_MIN_CONFIDENCE;
     let cases = [
         ("default", tiny.map_path.as_path(), default),
@@ -137,8 +137,11 @@ fn results_through_the_abi_equal_the_runtimes() {
         assert!(localized > 0, "{case}: the tiny world localizes");
         // Hundreds of descriptors, each 64 x 128 products: far more than a microsecond a query.
         assert_eq!(projection_us > 0, compressed, "{case}: {projection_us} us of projection");
-        let second_looks = if config.second_mode_retry == 1 { from_second_mode > 0 } else { from_second_mode == 0 };
-        assert!(second_looks, "{case}: {from_second_mode} poses from the second mode");
+        // Plain mode takes the second look only when asked to.
+        if config.mode == SEMLOC_MODE_PLAIN {
+            let second_looks = config.second_mode_retry == SEMLOC_SECOND_LOOK_ALWAYS;
+            assert_eq!(from_second_mode > 0, second_looks, "{case}: {from_second_mode} poses from the second mode");
+        }
     }
 }
 
@@ -271,7 +274,10 @@ fn bad_configurations_are_refused() {
     let (status, message) = with(|c| c.second_mode_retry = 7);
     assert_eq!(
         (status, message.as_str()),
-        (SEMLOC_INVALID_ARGUMENT, "semloc_localizer_new: `config->second_mode_retry` must be 0 or 1")
+        (
+            SEMLOC_INVALID_ARGUMENT,
+            "semloc_localizer_new: invalid configuration: second_mode_retry must be one of SEMLOC_SECOND_LOOK_* (0, 1 or 2)"
+        )
     );
     // Values the runtime checks come back as the runtime prints them.
     assert_eq!(

@@ -30,6 +30,32 @@ impl Mode {
     }
 }
 
+/// Which modes take a second look at a rejected pose
+/// ([`LocalizerConfig::second_mode_retry`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum SecondModeRetry {
+    /// Neither: a rejected pose stays rejected.
+    Never,
+    /// Semantic mode (the default). In plain mode the second look's poses are wrong more
+    /// often: on the tuning seeds the day threshold would have had to rise from 0.77 to
+    /// 0.79 for them (docs/accuracy.md).
+    #[default]
+    SemanticMode,
+    /// Semantic and plain mode.
+    Always,
+}
+
+impl SecondModeRetry {
+    /// Whether a localizer in `mode` takes the second look.
+    pub fn applies_to(self, mode: Mode) -> bool {
+        match self {
+            SecondModeRetry::Never => false,
+            SecondModeRetry::SemanticMode => mode == Mode::Semantic,
+            SecondModeRetry::Always => true,
+        }
+    }
+}
+
 /// Which 2D-3D matches of a candidate are pooled for the final RANSAC.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum Pooling {
@@ -217,14 +243,14 @@ pub struct LocalizerConfig {
     pub min_confidence: f64,
     /// How position priors gate retrieval and check the final pose.
     pub prior: PriorOptions,
-    /// When the final pose is rejected, refine its second mode (the strongest distinct
-    /// temporary pose) on the pool and judge it as the final pose is; report it if it is
-    /// accepted. The final RANSAC votes by the candidates' weights, and at an aliased place
-    /// the right copy can lose that vote while its own evidence is stronger. Only rejected
-    /// queries change. Default false: on the held-out worlds it reports more right poses,
-    /// but the night's wrong share of plain mode rises above the 1 % target
-    /// (docs/accuracy.md).
-    pub second_mode_retry: bool,
+    /// When the final pose is rejected and its own confidence is below
+    /// [`SECOND_MODE_MAX_FIRST_CONFIDENCE`], refine its second mode (the strongest
+    /// distinct temporary pose) on the pool and judge it as the final pose is; report it if
+    /// it is accepted. The final RANSAC votes by the candidates' weights, and at an aliased
+    /// place the right copy can lose that vote while its own evidence is stronger. Only
+    /// rejected queries change. Default [`SecondModeRetry::SemanticMode`]: it reports more
+    /// right poses at the same thresholds (docs/accuracy.md).
+    pub second_mode_retry: SecondModeRetry,
     /// Wall-clock budget of one query; when it passes, the localizer finishes with what it
     /// has and marks the result degraded. Default none.
     pub deadline: Option<Duration>,
@@ -289,7 +315,7 @@ impl Default for LocalizerConfig {
             confidence: DEFAULT_CONFIDENCE,
             min_confidence: DEFAULT_MIN_CONFIDENCE,
             prior: PriorOptions::default(),
-            second_mode_retry: false,
+            second_mode_retry: SecondModeRetry::SemanticMode,
             deadline: None,
             seed: 0x005E_310C,
             candidate_ransac_budget: 15_000,
@@ -326,6 +352,14 @@ pub const DEFAULT_MIN_CONFIDENCE: f64 = DEFAULT_DAY_MIN_CONFIDENCE.max(DEFAULT_N
 /// threshold on the tuning seeds, so this is calibrate's floor (`--min-threshold`), under
 /// which a pose its own confidence calls more likely wrong than right would be reported.
 pub const DEFAULT_PRIOR_MIN_CONFIDENCE: f64 = 0.5;
+
+/// The second look ([`LocalizerConfig::second_mode_retry`]) is taken only for a rejected
+/// pose whose own confidence is below this. A rejected pose that its confidence calls more
+/// likely right than wrong, beside a strong second mode elsewhere, is an ambiguous place,
+/// and the query stays rejected. On the tuning seeds (both modes, both descriptor models)
+/// 68 of the second look's 75 wrong poses replaced such a first pose, and 132 of its 382
+/// right ones (docs/accuracy.md).
+pub const SECOND_MODE_MAX_FIRST_CONFIDENCE: f64 = 0.5;
 
 /// Largest inlier set of a final-RANSAC local optimization by default (see
 /// [`LocalizerConfig::final_ransac`]). Pools below it are unaffected.

@@ -11,7 +11,7 @@ use crate::geometry::Pose;
 use crate::map::Map;
 use crate::matching::{DescriptorProjector, Kernel, PreparedQuery};
 use crate::pipeline::candidates::{CandidateInputs, CandidateStage};
-use crate::pipeline::config::{LocalizerConfig, Mode, SemanticWeighting};
+use crate::pipeline::config::{LocalizerConfig, Mode, SECOND_MODE_MAX_FIRST_CONFIDENCE, SemanticWeighting};
 use crate::pipeline::final_pose::{AssessInputs, FinalStage};
 use crate::pipeline::integrity::{RejectReason, Status};
 use crate::pipeline::pooling::Pool;
@@ -318,9 +318,11 @@ impl<D: AsRef<[u8]> + Sync, M: Deref<Target = Map<D>>> Localizer<D, M> {
             };
             let second_mode = self.final_stage.assess(&inputs, &refined, &mut out);
             // A rejected pose may have lost the final RANSAC's vote to an aliased copy: its
-            // second mode gets the same judgement (`LocalizerConfig::second_mode_retry`).
-            if self.config.second_mode_retry
+            // second mode gets the same judgement (`LocalizerConfig::second_mode_retry`),
+            // unless the rejected pose itself is more likely right than wrong.
+            if self.config.second_mode_retry.applies_to(self.config.mode)
                 && matches!(out.status, Status::Rejected(_))
+                && out.confidence < SECOND_MODE_MAX_FIRST_CONFIDENCE
                 && let Some(second_mode) = second_mode
                 && let Some((second, inliers)) = self.final_stage.refine_second_mode(
                     &self.config,

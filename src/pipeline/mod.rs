@@ -21,7 +21,7 @@ pub mod query;
 pub mod result;
 mod retrieve;
 
-pub use config::{Capacities, LocalizerConfig, Mode, Pooling, SemanticWeighting};
+pub use config::{Capacities, LocalizerConfig, Mode, Pooling, SecondModeRetry, SemanticWeighting};
 pub use integrity::{ConfidenceModel, Evidence, LogisticModel, RejectReason, SecondMode, Status};
 pub use localizer::{Localizer, SetupError};
 pub use prior::{Prior, PriorOptions, PriorOutcome};

@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use semloc::pipeline::LocalizerConfig;
 
 use crate::localize::Thresholds;
-use crate::localize::method::MethodArg;
+use crate::localize::method::{MethodArg, SecondModeRetryArg};
 use crate::study::{self, StudyMethod, StudyOptions};
 use crate::synth::{DescriptorModel, Size};
 
@@ -54,10 +54,11 @@ pub struct Args {
     /// sequence mode (odometry through the tracker).
     #[arg(long)]
     pub priors: bool,
-    /// semloc's methods take a second look at a rejected pose (`localize
-    /// --second-mode-retry`); the paper's never do. Default false.
-    #[arg(long, value_name = "BOOL")]
-    pub second_mode_retry: Option<bool>,
+    /// Which of semloc's methods take a second look at a rejected pose (`localize
+    /// --second-mode-retry`: `semantic`, `true` or `false`); the paper's never do.
+    /// Default: the localizer's (`semantic`).
+    #[arg(long, value_name = "WHEN")]
+    pub second_mode_retry: Option<SecondModeRetryArg>,
     /// The smallest temporary pose semloc's candidate RANSACs look for (`localize
     /// --candidate-min-inliers`); the paper's keep the plain adaptive rule. Default: the
     /// localizer's.
@@ -114,7 +115,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             + &args.night_min_confidence.map_or(String::new(), |c| format!(" --night-min-confidence {c}"))
             + &args.prior_min_confidence.map_or(String::new(), |c| format!(" --prior-min-confidence {c}"))
             + if args.priors { " --priors" } else { "" }
-            + &args.second_mode_retry.map_or(String::new(), |b| format!(" --second-mode-retry {b}"))
+            + &args.second_mode_retry.map_or(String::new(), |w| format!(" --second-mode-retry {}", w.name()))
             + &args.candidate_min_inliers.map_or(String::new(), |n| format!(" --candidate-min-inliers {n}"))
             + &match args.descriptor_model {
                 DescriptorModel::Isotropic => String::new(),

@@ -1,7 +1,7 @@
 //! The localizer's method as command-line flags: a preset (`--method semloc|paper`) and
 //! one flag per choice that changes the method, each overriding the preset.
 
-use semloc::pipeline::{LocalizerConfig, Pooling, SemanticWeighting};
+use semloc::pipeline::{LocalizerConfig, Pooling, SecondModeRetry, SemanticWeighting};
 
 /// `--method` values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -47,6 +47,39 @@ pub enum ScoringArg {
     Count,
 }
 
+/// `--second-mode-retry` values: which modes take a second look at a rejected pose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SecondModeRetryArg {
+    /// Neither mode.
+    #[value(name = "false")]
+    Never,
+    /// Semantic and plain mode.
+    #[value(name = "true")]
+    Always,
+    /// Semantic mode only (semloc's default).
+    Semantic,
+}
+
+impl SecondModeRetryArg {
+    /// The localizer's setting.
+    pub fn config(self) -> SecondModeRetry {
+        match self {
+            SecondModeRetryArg::Never => SecondModeRetry::Never,
+            SecondModeRetryArg::Always => SecondModeRetry::Always,
+            SecondModeRetryArg::Semantic => SecondModeRetry::SemanticMode,
+        }
+    }
+
+    /// The value as the flag spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SecondModeRetryArg::Never => "false",
+            SecondModeRetryArg::Always => "true",
+            SecondModeRetryArg::Semantic => "semantic",
+        }
+    }
+}
+
 /// The method flags of `localize`, `demo` and `study`.
 #[derive(clap::Args, Clone, Debug, PartialEq)]
 pub struct MethodArgs {
@@ -84,16 +117,18 @@ pub struct MethodArgs {
     /// does not say).
     #[arg(long, value_name = "N")]
     pub min_candidate_matches: Option<usize>,
-    /// When the final pose is rejected, judge its second mode as the final pose and report
-    /// it if accepted (`LocalizerConfig::second_mode_retry`). Default false (more right
-    /// poses, but more wrong ones at night: docs/accuracy.md).
-    #[arg(long, value_name = "BOOL")]
-    pub second_mode_retry: Option<bool>,
+    /// When the final pose is rejected with a confidence below 0.5, judge its second mode
+    /// as the final pose and report it if accepted (`LocalizerConfig::second_mode_retry`):
+    /// in semantic mode (`semantic`), in both modes (`true`) or in neither (`false`).
+    /// Default `semantic` for semloc (plain mode's second look needs a higher day
+    /// threshold: docs/accuracy.md), `false` for the paper's preset.
+    #[arg(long, value_name = "WHEN")]
+    pub second_mode_retry: Option<SecondModeRetryArg>,
     /// The smallest temporary pose each candidate's RANSAC looks for, in inliers: with a
     /// smaller best model it stops once a pose this large would have been drawn
     /// (`RansacOptions::adaptive_min_inliers`). Default 0, the plain adaptive rule, which
-    /// the paper's preset always uses: 8 makes the temporary poses cheaper where most candidates
-    /// are wrong places, at a few weak poses (docs/PERFORMANCE.md).
+    /// the paper's preset always uses: 8 makes the temporary poses cheaper where most
+    /// candidates are wrong places, at a few weak poses (docs/PERFORMANCE.md).
     #[arg(long, value_name = "N")]
     pub candidate_min_inliers: Option<u32>,
 }
@@ -141,11 +176,11 @@ impl MethodArgs {
         config.ratio = self.ratio.unwrap_or(defaults.ratio);
         config.min_inliers = self.min_inliers.unwrap_or(defaults.min_inliers);
         config.min_candidate_matches = self.min_candidate_matches.unwrap_or(defaults.min_candidate_matches);
-        config.second_mode_retry = self.second_mode_retry.unwrap_or(defaults.second_mode_retry);
-        let candidate_min_inliers = match self.method {
-            MethodArg::Semloc => defaults.candidate_ransac.adaptive_min_inliers,
-            MethodArg::Paper => 0,
+        let (second_mode_retry, candidate_min_inliers) = match self.method {
+            MethodArg::Semloc => (defaults.second_mode_retry, defaults.candidate_ransac.adaptive_min_inliers),
+            MethodArg::Paper => (SecondModeRetry::Never, 0),
         };
+        config.second_mode_retry = self.second_mode_retry.map_or(second_mode_retry, SecondModeRetryArg::config);
         config.candidate_ransac.adaptive_min_inliers = self.candidate_min_inliers.unwrap_or(candidate_min_inliers);
     }
 
@@ -168,7 +203,7 @@ impl MethodArgs {
         add("ratio", self.ratio.map(|r| r.to_string()));
         add("min-inliers", self.min_inliers.map(|n| n.to_string()));
         add("min-candidate-matches", self.min_candidate_matches.map(|n| n.to_string()));
-        add("second-mode-retry", self.second_mode_retry.map(|b| b.to_string()));
+        add("second-mode-retry", self.second_mode_retry.map(|w| w.name().to_string()));
         add("candidate-min-inliers", self.candidate_min_inliers.map(|n| n.to_string()));
         label
     }
@@ -186,10 +221,11 @@ mod tests {
         assert_eq!(config.pooling, Pooling::AllMatches);
         assert!(!config.final_ransac.weighted_scoring && !config.merge_duplicate_matches);
         assert_eq!(config.zero_score_weight, 0.0);
-        assert!(!config.second_mode_retry, "the paper has no second look at a rejected pose");
+        assert_eq!(config.second_mode_retry, SecondModeRetry::Never, "the paper has no second look at a rejected pose");
         let mut config = LocalizerConfig::default();
-        MethodArgs { second_mode_retry: Some(true), ..MethodArgs::preset(MethodArg::Semloc) }.apply(&mut config);
-        assert!(config.second_mode_retry);
+        let always = Some(SecondModeRetryArg::Always);
+        MethodArgs { second_mode_retry: always, ..MethodArgs::preset(MethodArg::Semloc) }.apply(&mut config);
+        assert_eq!(config.second_mode_retry, SecondModeRetry::Always);
         let mut config = LocalizerConfig::default();
         MethodArgs { candidate_min_inliers: Some(8), ..MethodArgs::preset(MethodArg::Semloc) }.apply(&mut config);
         assert_eq!(config.candidate_ransac.adaptive_min_inliers, 8);
