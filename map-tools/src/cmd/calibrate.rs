@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, ensure};
 use semloc::pipeline::PriorOptions;
 use semloc::pipeline::integrity::{ConfidenceModel, LogisticModel};
+use semloc::rng::SplitMix64;
 
 use crate::calibrate::{Row, fit_model, model_source, read_rows};
 use crate::eval::integrity::{self, Sample};
@@ -63,6 +64,15 @@ pub struct Args {
     /// --descriptor-model`), a threshold that holds on their mix can still fail on one kind.
     #[arg(long)]
     pub per_study: bool,
+    /// Also test the rule on seeds it did not see: this many random splits, each choosing
+    /// the thresholds on two thirds of the seeds (as above) and reporting the share of
+    /// wrong reported poses on the other third (model.md's "Split test"). 0: none.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub split_test: usize,
+    /// The held-back share of wrong reported poses a split must stay within (percent;
+    /// the integrity target's 1 %): the split test counts the splits beyond it.
+    #[arg(long, value_name = "PERCENT", default_value_t = 1.0)]
+    pub split_limit: f64,
 }
 
 /// Runs the subcommand.
@@ -77,79 +87,23 @@ pub fn run(args: Args) -> Result<ExitCode> {
     ensure!(!rows.is_empty(), "no localizer records in the given files");
     let model = fit_models(&rows.iter().collect::<Vec<_>>(), args.l2, "")?;
     let out_of_fold = out_of_fold_confidences(&rows, args.folds, args.l2, &model)?;
-    // The samples of `method` in `conditions` whose rows `keep` accepts, each with its
-    // confidence from `confidence_of` (given the row's index).
-    let samples_by = |method: &str,
-                      conditions: &[&str],
-                      keep: &dyn Fn(&Row) -> bool,
-                      confidence_of: &dyn Fn(usize, &Row) -> f64|
-     -> Vec<Sample> {
-        rows.iter()
-            .enumerate()
-            .filter(|(_, r)| r.method == method && conditions.contains(&r.condition.as_str()) && keep(r))
-            .map(|(i, r)| r.sample(confidence_of(i, r)))
-            .collect()
-    };
-    let fitted = |_: usize, r: &Row| row_confidence(&model, r);
-    let held_out = |i: usize, _: &Row| out_of_fold[i];
-    let samples = |method: &str, conditions: &[&str]| samples_by(method, conditions, &|_| true, &fitted);
-    // Both the counted and the expected share must hold: a group with a handful of
-    // confident wrong poses (the tuning seeds' nights have four) counts its rate with a
-    // large error, while the calibrated confidences give its expectation smoothly.
-    let threshold_of = |s: &[Sample]| {
-        (0..=100)
-            .map(|i| i as f64 / 100.0)
-            .filter(|&t| t >= args.min_threshold)
-            .find(|&t| {
-                let at = integrity::at_threshold(s, t);
-                at.wrong_coarse <= args.max_wrong && at.expected_wrong <= args.max_wrong
-            })
-            .unwrap_or(1.0)
-    };
-    // Per lighting, the fitted and the out-of-fold samples of `method`'s rows that `keep`
-    // accepts, and the threshold the out-of-fold ones need.
-    let groups_of = |method: &str, keep: &dyn Fn(&Row) -> bool| -> Vec<Group> {
-        [("day", &DAY_CONDITIONS[..]), ("night", &NIGHT_CONDITIONS[..])]
-            .into_iter()
-            .map(|(label, conditions)| {
-                let out_of_fold = samples_by(method, conditions, keep, &held_out);
-                let needed = threshold_of(&out_of_fold);
-                (label, samples_by(method, conditions, keep, &fitted), out_of_fold, needed)
-            })
-            .collect()
-    };
-    // The sets of rows a threshold must hold on: all studies together, or each apart.
-    let studies: Vec<Option<usize>> =
-        if args.per_study { (0..args.queries.len()).map(Some).collect() } else { vec![None] };
-    let in_study = |study: Option<usize>, r: &Row| study.is_none_or(|s| r.study == s);
-    let reference_name = |method: &str, study: Option<usize>| match study {
-        Some(s) => format!("{method} ({})", args.queries[s].display()),
-        None => method.to_string(),
-    };
-    let mut references = Vec::new();
-    for method in &args.reference {
-        for &study in &studies {
-            let groups = groups_of(method, &|r| in_study(study, r));
-            let name = reference_name(method, study);
-            ensure!(groups.iter().any(|g| !g.1.is_empty()), "no records of the reference method {name:?}");
-            references.push((name, groups));
-        }
-    }
-    let needed = |group: usize| references.iter().map(|(_, g)| g[group].3).fold(0.0, f64::max);
-    let (day_threshold, night_threshold) = (needed(0), needed(1));
+    let judged = Judged { rows: &rows, model: &model, out_of_fold: &out_of_fold, args: &args };
+    let references = judged.references()?;
+    let (day_threshold, night_threshold) = needs(&references);
     // A query whose lighting the caller does not know must meet both.
     let threshold = day_threshold.max(night_threshold);
     // The prior's threshold judges the poses that agree with their prior, day and night;
     // the override threshold those of the fallback that disagree with it (a GNSS outlier).
     let gate_sigmas = PriorOptions::default().gate_sigmas;
     let prior_groups = |agreeing: bool| -> Vec<(String, Vec<Group>)> {
-        let judged = |study: Option<usize>, r: &Row| {
-            r.prior && r.agrees_with_prior(gate_sigmas) == agreeing && in_study(study, r)
-        };
+        let studies = studies(&args);
         args.prior_reference
             .iter()
             .flat_map(|method| studies.iter().map(move |&study| (method, study)))
-            .map(|(method, study)| (reference_name(method, study), groups_of(method, &|r| judged(study, r))))
+            .map(|(method, study)| {
+                let keep = |r: &Row| r.prior && r.agrees_with_prior(gate_sigmas) == agreeing && in_study(study, r);
+                (reference_name(&args, method, study), judged.groups(method, &keep))
+            })
             .filter(|(_, groups)| groups.iter().any(|g| !g.1.is_empty()))
             .collect()
     };
@@ -175,7 +129,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         model_source("semantic_with_prior", &model.semantic_with_prior),
         model_source("geometric_with_prior", &model.geometric_with_prior)
     );
-    let judged = if args.folds > 1 {
+    let how_judged = if args.folds > 1 {
         format!(
             "each estimate judged by the model fitted on the other {} of {} folds of seeds",
             args.folds - 1,
@@ -186,7 +140,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     };
     let _ = writeln!(
         md,
-        "Default thresholds: the smallest, from {:.2} on, at which at most {} % of the reported poses of each of {} are beyond (5 m, 10 deg), counted and as their confidences expect, {judged}: by day **{day_threshold:.2}**, by night **{night_threshold:.2}**, and for a query of unknown lighting, which must meet both, **{threshold:.2}**.\n",
+        "Default thresholds: the smallest, from {:.2} on, at which at most {} % of the reported poses of each of {} are beyond (5 m, 10 deg), counted and as their confidences expect, {how_judged}: by day **{day_threshold:.2}**, by night **{night_threshold:.2}**, and for a query of unknown lighting, which must meet both, **{threshold:.2}**.\n",
         args.min_threshold,
         args.max_wrong,
         references.iter().map(|(m, _)| format!("`{m}`")).collect::<Vec<_>>().join(", "),
@@ -250,12 +204,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let mut sets = Vec::new();
     for method in &methods {
         for (label, conditions) in [("day", &DAY_CONDITIONS[..]), ("night", &NIGHT_CONDITIONS[..])] {
-            let s = samples(method, conditions);
+            let s = judged.samples(method, conditions, &|_| true, &judged.fitted());
             let ece = integrity::expected_calibration_error(&integrity::reliability(&s, 10));
             let _ = writeln!(md, "| {method} | {label} | {ece:.3} |");
         }
         let all: Vec<&str> = DAY_CONDITIONS.iter().chain(&NIGHT_CONDITIONS).copied().collect();
-        sets.push((method.clone(), samples(method, &all)));
+        sets.push((method.clone(), judged.samples(method, &all, &|_| true, &judged.fitted())));
     }
     md.push('\n');
     let agreeing = prior_references.iter().map(|(m, g)| (format!("{m}, agreeing with its prior"), g));
@@ -276,6 +230,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
             }
         }
     }
+    if args.split_test > 0 {
+        md.push_str(&split_test(&rows, &args)?);
+    }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     integrity::write_plots(&args.out, &sets, &[("day", day_threshold), ("night", night_threshold)])?;
     let path = args.out.join("model.md");
@@ -286,7 +243,171 @@ pub fn run(args: Args) -> Result<ExitCode> {
 
 /// A lighting's fitted and out-of-fold samples of one reference method, and the threshold
 /// the out-of-fold ones need.
-type Group<'a> = (&'a str, Vec<Sample>, Vec<Sample>, f64);
+type Group = (&'static str, Vec<Sample>, Vec<Sample>, f64);
+
+/// Rows with their confidences: from the fitted model and out of fold.
+struct Judged<'a> {
+    rows: &'a [Row],
+    model: &'a ConfidenceModel,
+    out_of_fold: &'a [f64],
+    args: &'a Args,
+}
+
+impl Judged<'_> {
+    /// The samples of `method` in `conditions` whose rows `keep` accepts, each with its
+    /// confidence from `confidence_of` (given the row's index).
+    fn samples(
+        &self,
+        method: &str,
+        conditions: &[&str],
+        keep: &dyn Fn(&Row) -> bool,
+        confidence_of: &dyn Fn(usize, &Row) -> f64,
+    ) -> Vec<Sample> {
+        self.rows
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.method == method && conditions.contains(&r.condition.as_str()) && keep(r))
+            .map(|(i, r)| r.sample(confidence_of(i, r)))
+            .collect()
+    }
+
+    /// A row's confidence under the fitted model (for [`Self::samples`]).
+    fn fitted(&self) -> impl Fn(usize, &Row) -> f64 + '_ {
+        |_, r| row_confidence(self.model, r)
+    }
+
+    /// Per lighting, the fitted and the out-of-fold samples of `method`'s rows that `keep`
+    /// accepts, and the threshold the out-of-fold ones need.
+    fn groups(&self, method: &str, keep: &dyn Fn(&Row) -> bool) -> Vec<Group> {
+        let held_out = |i: usize, _: &Row| self.out_of_fold[i];
+        [("day", &DAY_CONDITIONS[..]), ("night", &NIGHT_CONDITIONS[..])]
+            .into_iter()
+            .map(|(label, conditions)| {
+                let out_of_fold = self.samples(method, conditions, keep, &held_out);
+                let needed = threshold_of(&out_of_fold, self.args);
+                (label, self.samples(method, conditions, keep, &self.fitted()), out_of_fold, needed)
+            })
+            .collect()
+    }
+
+    /// The groups of every reference method, on all studies together or each apart.
+    fn references(&self) -> Result<Vec<(String, Vec<Group>)>> {
+        let mut references = Vec::new();
+        for method in &self.args.reference {
+            for study in studies(self.args) {
+                let groups = self.groups(method, &|r| in_study(study, r));
+                let name = reference_name(self.args, method, study);
+                ensure!(groups.iter().any(|g| !g.1.is_empty()), "no records of the reference method {name:?}");
+                references.push((name, groups));
+            }
+        }
+        Ok(references)
+    }
+}
+
+/// The rule's threshold for `samples`: the smallest confidence, from `--min-threshold` on
+/// in steps of 0.01, at which at most `--max-wrong` percent of the reported poses are
+/// beyond (5 m, 10 deg). Both the counted and the expected share must hold: a group with a
+/// handful of confident wrong poses (the tuning seeds' nights have four) counts its rate
+/// with a large error, while the calibrated confidences give its expectation smoothly.
+fn threshold_of(samples: &[Sample], args: &Args) -> f64 {
+    (0..=100)
+        .map(|i| i as f64 / 100.0)
+        .filter(|&t| t >= args.min_threshold)
+        .find(|&t| {
+            let at = integrity::at_threshold(samples, t);
+            at.wrong_coarse <= args.max_wrong && at.expected_wrong <= args.max_wrong
+        })
+        .unwrap_or(1.0)
+}
+
+/// The day and night thresholds: the largest any reference needs.
+fn needs(references: &[(String, Vec<Group>)]) -> (f64, f64) {
+    let needed = |group: usize| references.iter().map(|(_, g)| g[group].3).fold(0.0, f64::max);
+    (needed(0), needed(1))
+}
+
+/// The sets of rows a threshold must hold on: all studies together, or each apart.
+fn studies(args: &Args) -> Vec<Option<usize>> {
+    if args.per_study { (0..args.queries.len()).map(Some).collect() } else { vec![None] }
+}
+
+fn in_study(study: Option<usize>, r: &Row) -> bool {
+    study.is_none_or(|s| r.study == s)
+}
+
+fn reference_name(args: &Args, method: &str, study: Option<usize>) -> String {
+    match study {
+        Some(s) => format!("{method} ({})", args.queries[s].display()),
+        None => method.to_string(),
+    }
+}
+
+/// The random stream of the split test's splits (split `i` is stream `i`).
+const SPLIT_SEED: u64 = 0x5EED_5917;
+
+/// `--split-test`: how often the rule's thresholds, chosen on two thirds of the seeds,
+/// hold on the other third, judged by the model fitted on the two thirds, as the
+/// defaults meet worlds they were not chosen on. Markdown: one row per split and a
+/// summary.
+fn split_test(rows: &[Row], args: &Args) -> Result<String> {
+    let mut seeds: Vec<u64> = rows.iter().map(|r| r.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    ensure!(seeds.len() >= 3, "--split-test needs at least 3 seeds; the studies hold {}", seeds.len());
+    let held_count = seeds.len().div_ceil(3);
+    let mut md = format!(
+        "## Split test\n\n{} random splits of the {} seeds: the rule above chooses the thresholds on {} of them, and the model fitted on those judges the other {}. Each lighting's cell gives the largest share of the held-back seeds' reported poses beyond (5 m, 10 deg) at the chosen threshold over the references, its count, and which reference it is.\n\n| split | held-back seeds | day threshold | day, held back | night threshold | night, held back |\n| --- | --- | --- | --- | --- | --- |\n",
+        args.split_test,
+        seeds.len(),
+        seeds.len() - held_count,
+        held_count
+    );
+    let mut above = [0usize; 2];
+    for split in 0..args.split_test {
+        let mut rng = SplitMix64::for_stream(SPLIT_SEED, split as u64);
+        let mut order = seeds.clone();
+        for i in (1..order.len()).rev() {
+            order.swap(i, rng.below(i as u32 + 1) as usize);
+        }
+        let mut held = order[..held_count].to_vec();
+        held.sort_unstable();
+        let (test, calibration): (Vec<Row>, Vec<Row>) = rows.iter().cloned().partition(|r| held.contains(&r.seed));
+        let what = format!(" (split {split})");
+        let model = fit_models(&calibration.iter().collect::<Vec<_>>(), args.l2, &what)?;
+        let out_of_fold = out_of_fold_confidences(&calibration, args.folds, args.l2, &model)?;
+        let chosen = Judged { rows: &calibration, model: &model, out_of_fold: &out_of_fold, args }.references()?;
+        let (day, night) = needs(&chosen);
+        // The held-back rows are judged by the fitted model alone.
+        let fitted: Vec<f64> = test.iter().map(|r| row_confidence(&model, r)).collect();
+        let held_back = Judged { rows: &test, model: &model, out_of_fold: &fitted, args }.references()?;
+        let mut cells = Vec::new();
+        for (group, threshold) in [(0, day), (1, night)] {
+            let worst = held_back
+                .iter()
+                .map(|(name, groups)| (name, integrity::at_threshold(&groups[group].1, threshold)))
+                .max_by(|a, b| a.1.wrong_coarse.total_cmp(&b.1.wrong_coarse));
+            let Some((name, at)) = worst else { continue };
+            if at.wrong_coarse > args.split_limit {
+                above[group] += 1;
+            }
+            if at.reported == 0 {
+                cells.push(format!("{threshold:.2} | none reported"));
+                continue;
+            }
+            let wrong = (at.wrong_coarse * at.reported as f64 / 100.0).round();
+            cells.push(format!("{threshold:.2} | {:.2} % ({wrong} of {}), {name}", at.wrong_coarse, at.reported));
+        }
+        let held: Vec<String> = held.iter().map(u64::to_string).collect();
+        let _ = writeln!(md, "| {split} | {} | {} |", held.join(", "), cells.join(" | "));
+    }
+    let _ = writeln!(
+        md,
+        "\nThe held-back share exceeds {} % in {} of {} splits by day and in {} at night.\n",
+        args.split_limit, above[0], args.split_test, above[1]
+    );
+    Ok(md)
+}
 
 /// The confidence `model` gives the row's estimate (0 without one).
 fn row_confidence(model: &ConfidenceModel, r: &Row) -> f64 {
@@ -419,6 +540,23 @@ mod tests {
         std::fs::write(path, csv).unwrap();
     }
 
+    /// The command's defaults for semloc's two modes without priors, on `queries`.
+    fn test_args(queries: Vec<PathBuf>, out: PathBuf, max_wrong: f64) -> Args {
+        Args {
+            queries,
+            out,
+            max_wrong,
+            reference: vec!["semloc semantic".into(), "semloc plain".into()],
+            prior_reference: vec![],
+            min_threshold: 0.5,
+            l2: 5.0,
+            folds: 2,
+            per_study: false,
+            split_test: 0,
+            split_limit: 1.0,
+        }
+    }
+
     /// The thresholds `calibrate` chose, from its model.md: (day, night).
     fn chosen_thresholds(out: &std::path::Path) -> (f64, f64) {
         let md = std::fs::read_to_string(out.join("model.md")).unwrap();
@@ -439,17 +577,7 @@ mod tests {
         write_study(&a, 0.0, &mut rng);
         write_study(&b, 0.03, &mut rng);
         let calibrate = |out: &str, per_study: bool| {
-            let args = Args {
-                queries: vec![a.clone(), b.clone()],
-                out: dir.path().join(out),
-                max_wrong: 5.0,
-                reference: vec!["semloc semantic".into(), "semloc plain".into()],
-                prior_reference: vec![],
-                min_threshold: 0.5,
-                l2: 5.0,
-                folds: 2,
-                per_study,
-            };
+            let args = Args { per_study, ..test_args(vec![a.clone(), b.clone()], dir.path().join(out), 5.0) };
             run(args).unwrap();
             chosen_thresholds(&dir.path().join(out))
         };
@@ -482,5 +610,57 @@ mod tests {
         let model = fit_models(&no_prior, 1e-3, "").unwrap();
         assert_eq!(model.semantic_with_prior, model.semantic);
         assert_eq!(model.geometric_with_prior, model.geometric);
+    }
+
+    #[test]
+    fn each_split_chooses_the_thresholds_the_rule_gives_on_its_calibration_seeds_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rng = SplitMix64::new(9);
+        let all = dir.path().join("all.csv");
+        write_study(&all, 0.0, &mut rng);
+        let args = |queries: PathBuf, out: &str, split_test: usize| Args {
+            split_test,
+            ..test_args(vec![queries], dir.path().join(out), 2.0)
+        };
+        run(args(all.clone(), "split", 3)).unwrap();
+        let md = std::fs::read_to_string(dir.path().join("split/model.md")).unwrap();
+        let table: Vec<&str> = md.lines().skip_while(|l| !l.starts_with("| split |")).skip(2).take(3).collect();
+        assert_eq!(table.len(), 3, "{md}");
+        let csv = std::fs::read_to_string(&all).unwrap();
+        for line in table {
+            let cells: Vec<&str> = line.split(" | ").collect();
+            // Four seeds: two held back, two to choose on (one per fold).
+            let held: Vec<u64> = cells[1].split(", ").map(|s| s.parse().unwrap()).collect();
+            assert_eq!(held.len(), 2, "{line}");
+            let kept: String = csv
+                .lines()
+                .enumerate()
+                .filter(|(i, l)| *i == 0 || !held.contains(&l.split(',').nth(1).unwrap().parse().unwrap()))
+                .map(|(_, l)| format!("{l}\n"))
+                .collect();
+            let path = dir.path().join("calibration.csv");
+            std::fs::write(&path, kept).unwrap();
+            run(args(path, "calibration", 0)).unwrap();
+            let (day, night) = chosen_thresholds(&dir.path().join("calibration"));
+            assert_eq!(cells[2].parse::<f64>().unwrap(), day, "{line}");
+            assert_eq!(cells[4].parse::<f64>().unwrap(), night, "{line}");
+            // The held-back seeds' poses at those thresholds, judged by the split's model.
+            for cell in [cells[3], cells[5]] {
+                let reported: usize = cell.split(" of ").nth(1).unwrap().split(')').next().unwrap().parse().unwrap();
+                assert!(reported > 20, "{line}");
+            }
+        }
+        assert!(md.contains(" of 3 splits by day"), "{md}");
+        // Two seeds cannot be split into thirds.
+        let two: String = csv
+            .lines()
+            .enumerate()
+            .filter(|(i, l)| *i == 0 || l.split(',').nth(1).unwrap().parse::<u64>().unwrap() <= 2)
+            .map(|(_, l)| format!("{l}\n"))
+            .collect();
+        let path = dir.path().join("two.csv");
+        std::fs::write(&path, two).unwrap();
+        let err = run(args(path, "two", 2)).unwrap_err().to_string();
+        assert!(err.contains("--split-test needs at least 3 seeds; the studies hold 2"), "{err}");
     }
 }
