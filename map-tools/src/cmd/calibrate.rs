@@ -22,7 +22,8 @@ pub struct Args {
     #[arg(long = "queries", value_name = "CSV", required = true)]
     pub queries: Vec<PathBuf>,
     /// Output folder: model.md (the fitted model as Rust source, the threshold and the
-    /// trade-off), integrity_curve.png, reliability.png.
+    /// trade-off), integrity_curve.png, reliability.png, and split_test.png with
+    /// `--split-test`.
     #[arg(long, value_name = "DIR", default_value = "calibration")]
     pub out: PathBuf,
     /// The day threshold is the smallest confidence at which at most this percentage of
@@ -230,10 +231,14 @@ pub fn run(args: Args) -> Result<ExitCode> {
             }
         }
     }
-    if args.split_test > 0 {
-        md.push_str(&split_test(&rows, &args)?);
-    }
+    let split = if args.split_test > 0 { Some(split_test(&rows, &args)?) } else { None };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    if let Some((split_md, bars)) = split {
+        md.push_str(&split_md);
+        let title =
+            format!("Split test: held-back wrong share, % (worst reference); orange above {} %", args.split_limit);
+        crate::plot::bar_chart_png(args.out.join("split_test.png"), &title, &bars)?;
+    }
     integrity::write_plots(&args.out, &sets, &[("day", day_threshold), ("night", night_threshold)])?;
     let path = args.out.join("model.md");
     std::fs::write(&path, &md).with_context(|| format!("writing {}", path.display()))?;
@@ -346,11 +351,15 @@ fn reference_name(args: &Args, method: &str, study: Option<usize>) -> String {
 /// The random stream of the split test's splits (split `i` is stream `i`).
 const SPLIT_SEED: u64 = 0x5EED_5917;
 
+/// One bar of `split_test.png`: its label, the held-back share (percent) and whether it
+/// is beyond `--split-limit`.
+type SplitBar = (String, f64, bool);
+
 /// `--split-test`: how often the rule's thresholds, chosen on two thirds of the seeds,
 /// hold on the other third, judged by the model fitted on the two thirds, as the
-/// defaults meet worlds they were not chosen on. Markdown: one row per split and a
-/// summary.
-fn split_test(rows: &[Row], args: &Args) -> Result<String> {
+/// defaults meet worlds they were not chosen on. Markdown (one row per split and a
+/// summary) and the bars of its picture (per split and lighting).
+fn split_test(rows: &[Row], args: &Args) -> Result<(String, Vec<SplitBar>)> {
     let mut seeds: Vec<u64> = rows.iter().map(|r| r.seed).collect();
     seeds.sort_unstable();
     seeds.dedup();
@@ -364,6 +373,7 @@ fn split_test(rows: &[Row], args: &Args) -> Result<String> {
         held_count
     );
     let mut above = [0usize; 2];
+    let mut bars = Vec::new();
     for split in 0..args.split_test {
         let mut rng = SplitMix64::for_stream(SPLIT_SEED, split as u64);
         let mut order = seeds.clone();
@@ -382,15 +392,15 @@ fn split_test(rows: &[Row], args: &Args) -> Result<String> {
         let fitted: Vec<f64> = test.iter().map(|r| row_confidence(&model, r)).collect();
         let held_back = Judged { rows: &test, model: &model, out_of_fold: &fitted, args }.references()?;
         let mut cells = Vec::new();
-        for (group, threshold) in [(0, day), (1, night)] {
+        for (group, lighting, threshold) in [(0, "day", day), (1, "night", night)] {
             let worst = held_back
                 .iter()
                 .map(|(name, groups)| (name, integrity::at_threshold(&groups[group].1, threshold)))
                 .max_by(|a, b| a.1.wrong_coarse.total_cmp(&b.1.wrong_coarse));
             let Some((name, at)) = worst else { continue };
-            if at.wrong_coarse > args.split_limit {
-                above[group] += 1;
-            }
+            let beyond = at.wrong_coarse > args.split_limit;
+            above[group] += usize::from(beyond);
+            bars.push((format!("split {split}, {lighting} (threshold {threshold:.2})"), at.wrong_coarse, beyond));
             if at.reported == 0 {
                 cells.push(format!("{threshold:.2} | none reported"));
                 continue;
@@ -406,7 +416,7 @@ fn split_test(rows: &[Row], args: &Args) -> Result<String> {
         "\nThe held-back share exceeds {} % in {} of {} splits by day and in {} at night.\n",
         args.split_limit, above[0], args.split_test, above[1]
     );
-    Ok(md)
+    Ok((md, bars))
 }
 
 /// The confidence `model` gives the row's estimate (0 without one).
@@ -651,6 +661,7 @@ mod tests {
             }
         }
         assert!(md.contains(" of 3 splits by day"), "{md}");
+        assert!(dir.path().join("split/split_test.png").is_file());
         // Two seeds cannot be split into thirds.
         let two: String = csv
             .lines()
