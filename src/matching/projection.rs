@@ -6,9 +6,11 @@
 //! query's code is the same bits on every CPU. The speed is the tail's (a query has up to
 //! a few thousand descriptors, each 128 x 128 products for `pca128-int2`): descriptors are
 //! projected four at a time, which keeps four independent chains of products in flight and
-//! reads each component row once for the four; the rounding avoids libm; and, each code
-//! depending on its own descriptor alone, the localizer's two workers take half of the
-//! descriptors each. Numbers: docs/PERFORMANCE.md, "The query's projection".
+//! reads each component row once for the four (sixteen chains with AVX-512: four component
+//! rows at once, their sums reduced together); the rounding avoids libm and runs as vector
+//! instructions with AVX2 and AVX-512; and, each code depending on its own descriptor
+//! alone, the localizer's two workers take half of the descriptors each. Numbers:
+//! docs/PERFORMANCE.md, "The query's projection".
 
 use std::sync::Mutex;
 
@@ -218,9 +220,7 @@ impl Rows<'_> {
 
     /// A projection as its int8 code (stored as bytes), as `pack` codes the map's.
     fn quantise(&self, projected: &[f32], code: &mut [u8]) {
-        for (b, v) in code.iter_mut().zip(projected) {
-            *b = round_to_code(v / self.scale) as u8;
-        }
+        simd::quantise_codes(self.kernel, projected, self.scale, code);
     }
 }
 

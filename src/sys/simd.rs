@@ -634,6 +634,27 @@ pub(crate) fn dot_scalar(query: &[f32], row: &[zerocopy::little_endian::F32]) ->
     acc[0]
 }
 
+/// The int8 codes (as bytes) of `values / scale`, each rounded as
+/// [`crate::matching::round_to_code`] rounds (half away from zero, clamped to +-127, NaN
+/// to 0): the same bytes on every kernel. `codes.len() == values.len()`.
+pub(crate) fn quantise_codes(kernel: Kernel, values: &[f32], scale: f32, codes: &mut [u8]) {
+    assert!(kernel.is_supported(), "kernel {kernel:?} not supported by this CPU");
+    assert_eq!(values.len(), codes.len());
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX-512 F present (asserted above); equal lengths asserted above.
+        Kernel::Avx512Vnni | Kernel::Amx => unsafe { x86::avx512_quantise(values, scale, codes) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX2 present (asserted above); equal lengths asserted above.
+        Kernel::Avx2 => unsafe { x86::avx2_quantise(values, scale, codes) },
+        _ => {
+            for (code, v) in codes.iter_mut().zip(values) {
+                *code = crate::matching::round_to_code(v / scale) as u8;
+            }
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 // Register tiles index several arrays (accumulators, query groups, db rows) with one
 // counter; iterators would hide the tile's shape.
@@ -1348,11 +1369,24 @@ mod x86 {
         dim: usize,
         mut out: [&mut [f32]; Q],
     ) {
+        let n = out.first().map_or(0, |o| o.len());
+        // Sixteen dot products at a time (`Q` queries x `16 / Q` rows): sixteen independent
+        // chains of FMAs keep both FMA units busy where one query's chain waits on its own
+        // latency, and their sixteen reductions share one transposed tree.
+        let block = if Q > 0 && DOT_LANES.is_multiple_of(Q) { DOT_LANES / Q } else { 0 };
+        let mut first = 0;
+        if block > 0 {
+            while first + block <= n {
+                // SAFETY: rows `first..first + block` are below `n`; the caller's bounds.
+                unsafe { avx512_dot_block(&queries, rows, dim, first, block, &mut out) };
+                first += block;
+            }
+        }
         let full = dim / DOT_LANES;
         let tail = dim % DOT_LANES;
         let tail_mask: __mmask16 = ((1u32 << tail) - 1) as __mmask16;
         let q = queries.map(<[f32]>::as_ptr);
-        for i in 0..out.first().map_or(0, |o| o.len()) {
+        for i in first..n {
             // `F32` is a transparent 4-byte little-endian float: on x86-64 its bytes are
             // the native f32.
             let r = rows[i * dim..].as_ptr().cast::<f32>();
@@ -1383,6 +1417,151 @@ mod x86 {
                 );
                 out[i] = reduce8(half);
             }
+        }
+    }
+
+    /// Rows `first..first + block` of [`avx512_dot_rows`] for every query, `Q * block == 16`:
+    /// accumulator `q * block + r` holds query `q` with row `first + r`, each lane in the
+    /// canonical order, and [`reduce16`] sums all sixteen with the canonical tree.
+    ///
+    /// # Safety
+    /// As [`avx512_dot_rows`], and `first + block <= out[q].len()`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn avx512_dot_block<const Q: usize>(
+        queries: &[&[f32]; Q],
+        rows: &[zerocopy::little_endian::F32],
+        dim: usize,
+        first: usize,
+        block: usize,
+        out: &mut [&mut [f32]; Q],
+    ) {
+        let full = dim / DOT_LANES;
+        let tail = dim % DOT_LANES;
+        let tail_mask: __mmask16 = ((1u32 << tail) - 1) as __mmask16;
+        let q = queries.map(<[f32]>::as_ptr);
+        let r = rows[first * dim..].as_ptr().cast::<f32>();
+        let mut acc = [_mm512_setzero_ps(); DOT_LANES];
+        let mut chunk = |offset: usize, mask: __mmask16| {
+            let mut b = [_mm512_setzero_ps(); Q];
+            for (b, q) in b.iter_mut().zip(q) {
+                // SAFETY: lanes `offset + l < dim` of the query (the mask drops the rest,
+                // which are neither read nor faulted on).
+                *b = unsafe { _mm512_maskz_loadu_ps(mask, q.wrapping_add(offset)) };
+            }
+            for row in 0..block {
+                // SAFETY: as above, inside row `first + row < n` (`rows.len() >= n * dim`).
+                let a = unsafe { _mm512_maskz_loadu_ps(mask, r.wrapping_add(row * dim + offset)) };
+                for (k, b) in b.iter().enumerate() {
+                    acc[k * block + row] = _mm512_fmadd_ps(a, *b, acc[k * block + row]);
+                }
+            }
+        };
+        for c in 0..full {
+            chunk(c * DOT_LANES, !0);
+        }
+        if tail != 0 {
+            // Masked-off lanes load 0: the canonical `fma(0, 0, acc)` past `dim`.
+            chunk(full * DOT_LANES, tail_mask);
+        }
+        let reduced = reduce16(&acc);
+        let mut sums = [0.0f32; DOT_LANES];
+        // SAFETY: `sums` holds 16 f32.
+        unsafe { _mm512_storeu_ps(sums.as_mut_ptr(), reduced) };
+        for (k, out) in out.iter_mut().enumerate() {
+            for row in 0..block {
+                out[first + row] = sums[reduced_lane(k * block + row)];
+            }
+        }
+    }
+
+    /// The lane of [`reduce16`]'s result that holds accumulator `v`'s sum.
+    #[inline]
+    const fn reduced_lane(v: usize) -> usize {
+        4 * (v % 4) + v / 4
+    }
+
+    /// The canonical reductions of sixteen accumulators at once: each is summed lanes
+    /// `l + (l + 8)`, `l + (l + 4)`, `l + (l + 2)`, `0 + 1`, the same additions of the same
+    /// values as [`reduce8`] after the first step (so the same bits), with each step's
+    /// shuffles serving two accumulators. Accumulator `v`'s sum is in lane
+    /// [`reduced_lane`]`(v)`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn reduce16(v: &[__m512; DOT_LANES]) -> __m512 {
+        // Halves of 256 bits: [a lo | b lo] + [a hi | b hi] -> a's 8 sums, then b's.
+        let eights: [__m512; 8] = std::array::from_fn(|j| {
+            let (a, b) = (v[2 * j], v[2 * j + 1]);
+            _mm512_add_ps(_mm512_shuffle_f32x4::<0x44>(a, b), _mm512_shuffle_f32x4::<0xEE>(a, b))
+        });
+        // Quarters: each 128-bit block becomes one accumulator's 4 sums, in the order
+        // v[4j], v[4j + 1], v[4j + 2], v[4j + 3].
+        let fours: [__m512; 4] = std::array::from_fn(|j| {
+            let (t, s) = (eights[2 * j], eights[2 * j + 1]);
+            _mm512_add_ps(_mm512_shuffle_f32x4::<0x88>(t, s), _mm512_shuffle_f32x4::<0xDD>(t, s))
+        });
+        // Within each block b: [u0 + u2, u1 + u3, w0 + w2, w1 + w3], u of v[8j + b] and w of
+        // v[8j + 4 + b].
+        let twos: [__m512; 2] = std::array::from_fn(|j| {
+            let (u, w) = (fours[2 * j], fours[2 * j + 1]);
+            _mm512_add_ps(_mm512_shuffle_ps::<0x44>(u, w), _mm512_shuffle_ps::<0xEE>(u, w))
+        });
+        // Within each block b: the sums of v[b], v[4 + b], v[8 + b], v[12 + b].
+        let (p, q) = (twos[0], twos[1]);
+        _mm512_add_ps(_mm512_shuffle_ps::<0x88>(p, q), _mm512_shuffle_ps::<0xDD>(p, q))
+    }
+
+    /// # Safety
+    /// AVX-512 F present; `codes.len() == values.len()`.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn avx512_quantise(values: &[f32], scale: f32, codes: &mut [u8]) {
+        let divisor = _mm512_set1_ps(scale);
+        for (start, chunk) in (0..values.len()).step_by(16).map(|s| (s, (values.len() - s).min(16))) {
+            let mask: __mmask16 = ((1u32 << chunk) - 1) as __mmask16;
+            // SAFETY: lanes `start + l < values.len()` only (the mask drops the rest).
+            let x = _mm512_div_ps(unsafe { _mm512_maskz_loadu_ps(mask, values.as_ptr().wrapping_add(start)) }, divisor);
+            // NaN to 0 first, then the clamp: `round_to_code`'s `as i32` of a NaN is 0.
+            let x = _mm512_maskz_mov_ps(_mm512_cmp_ps_mask::<_CMP_ORD_Q>(x, x), x);
+            let x = _mm512_max_ps(_mm512_min_ps(x, _mm512_set1_ps(127.0)), _mm512_set1_ps(-127.0));
+            let whole = _mm512_cvttps_epi32(x); // exact: |x| <= 127
+            let fraction = _mm512_sub_ps(x, _mm512_cvtepi32_ps(whole));
+            let up = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(fraction, _mm512_set1_ps(0.5));
+            let down = _mm512_cmp_ps_mask::<_CMP_LE_OQ>(fraction, _mm512_set1_ps(-0.5));
+            let one = _mm512_set1_epi32(1);
+            let rounded = _mm512_mask_sub_epi32(_mm512_mask_add_epi32(whole, up, whole, one), down, whole, one);
+            // SAFETY: lanes `start + l < codes.len()` only.
+            unsafe { _mm512_mask_cvtepi32_storeu_epi8(codes.as_mut_ptr().wrapping_add(start).cast(), mask, rounded) };
+        }
+    }
+
+    /// # Safety
+    /// AVX2 present; `codes.len() == values.len()`.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn avx2_quantise(values: &[f32], scale: f32, codes: &mut [u8]) {
+        let divisor = _mm256_set1_ps(scale);
+        let mut values_left = values.chunks_exact(8);
+        let mut codes_left = codes.chunks_exact_mut(8);
+        for (v, code) in (&mut values_left).zip(&mut codes_left) {
+            // SAFETY: `v` holds 8 f32.
+            let x = _mm256_div_ps(unsafe { _mm256_loadu_ps(v.as_ptr()) }, divisor);
+            // NaN to 0 first, then the clamp, as `round_to_code`.
+            let x = _mm256_and_ps(x, _mm256_cmp_ps::<_CMP_ORD_Q>(x, x));
+            let x = _mm256_max_ps(_mm256_min_ps(x, _mm256_set1_ps(127.0)), _mm256_set1_ps(-127.0));
+            let whole = _mm256_cvttps_epi32(x); // exact: |x| <= 127
+            let fraction = _mm256_sub_ps(x, _mm256_cvtepi32_ps(whole));
+            // A true comparison is all ones (-1): subtracting it adds one.
+            let up = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GE_OQ>(fraction, _mm256_set1_ps(0.5)));
+            let down = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LE_OQ>(fraction, _mm256_set1_ps(-0.5)));
+            let rounded = _mm256_add_epi32(_mm256_sub_epi32(whole, up), down);
+            let mut lanes = [0i32; 8];
+            // SAFETY: `lanes` holds 8 i32.
+            unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast(), rounded) };
+            for (c, l) in code.iter_mut().zip(lanes) {
+                *c = l as i8 as u8;
+            }
+        }
+        for (c, v) in codes_left.into_remainder().iter_mut().zip(values_left.remainder()) {
+            *c = crate::matching::round_to_code(v / scale) as u8;
         }
     }
 
@@ -1499,28 +1678,78 @@ mod tests {
     }
 
     /// Several queries at once give, on every kernel, the bits of the scalar reference one
-    /// query at a time: tails of every length, rows shorter than one vector.
+    /// query at a time: tails of every length, rows shorter than one vector, row counts
+    /// below, at and beyond the AVX-512 kernel's blocks of sixteen dot products.
     #[test]
     fn dot_rows_of_several_queries_equal_scalar_on_every_kernel() {
         let mut rng = crate::rng::SplitMix64::new(11);
         let mut value = || (rng.next_f64() as f32 - 0.5) * 3.0;
-        for dim in [1usize, 3, 8, 9, 15, 16, 17, 24, 31, 33, 64, 127, 128, 130] {
-            let rows: Vec<zerocopy::little_endian::F32> =
-                (0..7 * dim).map(|_| zerocopy::little_endian::F32::new(value())).collect();
-            let queries: Vec<Vec<f32>> = (0..4).map(|_| (0..dim).map(|_| value()).collect()).collect();
-            let expected: Vec<Vec<u32>> =
-                queries.iter().map(|q| rows.chunks_exact(dim).map(|r| dot_scalar(q, r).to_bits()).collect()).collect();
-            for kernel in Kernel::available() {
-                let mut out = [[0.0f32; 7]; 4];
-                let [a, b, c, d] = &mut out;
-                let [qa, qb, qc, qd] = [&queries[0], &queries[1], &queries[2], &queries[3]];
-                dot_rows_many(kernel, [qa, qb, qc, qd], &rows, dim, [a, b, c, d]);
-                let got: Vec<Vec<u32>> = out.iter().map(|o| o.iter().map(|v| v.to_bits()).collect()).collect();
-                assert_eq!(got, expected, "{kernel:?}, dim {dim}, four queries");
-                let mut one = [0.0f32; 7];
-                dot_rows(kernel, &queries[2], &rows, dim, &mut one);
-                let got: Vec<u32> = one.iter().map(|v| v.to_bits()).collect();
-                assert_eq!(got, expected[2], "{kernel:?}, dim {dim}, one query");
+        for count in [3usize, 7, 16, 37] {
+            for dim in [1usize, 3, 8, 9, 15, 16, 17, 24, 31, 33, 64, 127, 128, 130] {
+                let rows: Vec<zerocopy::little_endian::F32> =
+                    (0..count * dim).map(|_| zerocopy::little_endian::F32::new(value())).collect();
+                let queries: Vec<Vec<f32>> = (0..4).map(|_| (0..dim).map(|_| value()).collect()).collect();
+                let expected: Vec<Vec<u32>> = queries
+                    .iter()
+                    .map(|q| rows.chunks_exact(dim).map(|r| dot_scalar(q, r).to_bits()).collect())
+                    .collect();
+                for kernel in Kernel::available() {
+                    let mut out = vec![vec![0.0f32; count]; 4];
+                    let [a, b, c, d] = &mut out[..] else { unreachable!() };
+                    let [qa, qb, qc, qd] = [&queries[0], &queries[1], &queries[2], &queries[3]];
+                    dot_rows_many(kernel, [qa, qb, qc, qd], &rows, dim, [a, b, c, d]);
+                    let got: Vec<Vec<u32>> = out.iter().map(|o| o.iter().map(|v| v.to_bits()).collect()).collect();
+                    assert_eq!(got, expected, "{kernel:?}, {count} rows of {dim}, four queries");
+                    let mut one = vec![0.0f32; count];
+                    dot_rows(kernel, &queries[2], &rows, dim, &mut one);
+                    let got: Vec<u32> = one.iter().map(|v| v.to_bits()).collect();
+                    assert_eq!(got, expected[2], "{kernel:?}, {count} rows of {dim}, one query");
+                }
+            }
+        }
+    }
+
+    /// Every kernel's codes are `round_to_code`'s, at the rounding's edges (halves, the
+    /// clamp, infinities, NaN, signed zeros) and on random values, for every length up to
+    /// past two vectors.
+    #[test]
+    fn quantised_codes_equal_round_to_code_on_every_kernel() {
+        let mut rng = crate::rng::SplitMix64::new(17);
+        let edges = [
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            0.49999997,
+            -0.49999997,
+            126.5,
+            -126.5,
+            127.0,
+            -127.0,
+            127.6,
+            -127.6,
+            1e9,
+            -1e9,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+            f32::MIN_POSITIVE,
+        ];
+        let mut values: Vec<f32> = edges.iter().flat_map(|&e| [e, e * 3.0]).collect();
+        values.extend((0..200).map(|_| (rng.next_f64() as f32 - 0.5) * 900.0));
+        for scale in [1.0f32, 3.0, 0.37] {
+            for len in (0..40).chain([values.len()]) {
+                let values = &values[..len];
+                let expected: Vec<u8> =
+                    values.iter().map(|v| crate::matching::round_to_code(v / scale) as u8).collect();
+                for kernel in Kernel::available() {
+                    let mut codes = vec![0xAAu8; len];
+                    quantise_codes(kernel, values, scale, &mut codes);
+                    assert_eq!(codes, expected, "{kernel:?}, scale {scale}, {len} values");
+                }
             }
         }
     }
