@@ -1,6 +1,7 @@
 //! The query's projection into a compressed map's code (`pack --descriptors pca128-int2`:
-//! 128 u8 dimensions into 128 int8 values, 128 x 128 f32 products per descriptor), 730
-//! descriptors (the city world's median query), one core, per kernel.
+//! 128 u8 dimensions into 128 int8 values, 128 x 128 f32 products per descriptor) of 730
+//! descriptors (one query of the city world, as the matching bench's `pipeline_shape`),
+//! one core, per kernel.
 //!
 //! `Throughput::Elements(descriptors * 128 * 128)`: criterion's "elements/s" are f32 FMAs
 //! per second. A summary line per kernel compares its best time with `peak_fma_rate`.
