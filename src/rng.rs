@@ -47,6 +47,15 @@ impl SplitMix64 {
         (((self.next_u64() >> 32) * n as u64) >> 32) as u32
     }
 
+    /// Shuffles `items` in place (Fisher-Yates, from the last item down): one `below` draw
+    /// per item but the first, so a seed gives the same order on every platform.
+    pub fn shuffle<T>(&mut self, items: &mut [T]) {
+        for i in (1..items.len()).rev() {
+            let j = self.below(i as u32 + 1) as usize;
+            items.swap(i, j);
+        }
+    }
+
     /// Standard normal sample (Box-Muller).
     pub fn normal(&mut self) -> f64 {
         let u1 = self.next_f64().max(f64::MIN_POSITIVE);

@@ -554,10 +554,7 @@ fn check_inputs(
 fn shuffle_order(order: &mut Vec<u32>, n: usize, rng: &mut SplitMix64) {
     order.clear();
     order.extend(0..n as u32);
-    for i in (1..n).rev() {
-        let j = rng.below(i as u32 + 1) as usize;
-        order.swap(i, j);
-    }
+    rng.shuffle(order);
 }
 
 /// The state of the hypothesis search: the best model so far, the SPRT, and the iterations

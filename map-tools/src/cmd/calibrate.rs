@@ -377,9 +377,7 @@ fn split_test(rows: &[Row], args: &Args) -> Result<(String, Vec<SplitBar>)> {
     for split in 0..args.split_test {
         let mut rng = SplitMix64::for_stream(SPLIT_SEED, split as u64);
         let mut order = seeds.clone();
-        for i in (1..order.len()).rev() {
-            order.swap(i, rng.below(i as u32 + 1) as usize);
-        }
+        rng.shuffle(&mut order);
         let mut held = order[..held_count].to_vec();
         held.sort_unstable();
         let (test, calibration): (Vec<Row>, Vec<Row>) = rows.iter().cloned().partition(|r| held.contains(&r.seed));

@@ -801,10 +801,7 @@ fn place_aliases(
             }
         }
     }
-    for i in (1..candidates.len()).rev() {
-        let j = rng.below(i as u32 + 1) as usize;
-        candidates.swap(i, j);
-    }
+    rng.shuffle(&mut candidates);
     let alias_w = cfg.alias_size[0];
     let mut aliases: Vec<AliasPlacement> = Vec::new();
     for group in 0..cfg.alias_groups {
